@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
-from dolfinx import fem
 from mpi4py import MPI
 
 from solver.case import Case
@@ -20,10 +18,11 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms) -> ChuteRefere
     """Chutes: the exact 1D solution; silos and hoppers: material at rest under Janssen's
     pressure. Returns the 1D reference if any.
 
-    A developing chute starts loaded at the saturated (1D) pressure, where the exact 1D
-    solution solves it (fully developed from the top), and a ``LoadPath`` on
-    ``forms`` brings the top's surcharge to the case's value after the regularisation
-    walk (see ``developing_chute_load_path``)."""
+    Where the case itself is hard to start from, the guess solves an easier problem and
+    sets ``forms.load_path`` to walk back to the case (``solver.newton``): a developing
+    chute starts loaded at the saturated (1D) pressure, where the exact 1D solution
+    solves it (``developing_chute_load_path``); a silo or hopper starts with its orifice
+    closed by the Janssen floor pressure (``orifice_load_path``)."""
     g = case.geometry
     rho_g = case.material.grain_density * case.gravity_magnitude
     phi_max = case.material.rheology.phi_max
@@ -56,69 +55,28 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms) -> ChuteRefere
     forms.velocity.x.array[:] = 0.0
     forms.pressure.interpolate(lambda x: janssen_pressure(height - x[1], saturated,
                                                           case.top.surcharge, length))
-    if g.kind in ("silo", "hopper"):
-        discharge_guess(case, forms)
+    floor = float(janssen_pressure(np.array([height]), saturated, case.top.surcharge, length)[0])
+    forms.load_path = orifice_load_path(case, forms, floor)
     return ref
 
 
-def flowing_half_width(case: Case) -> Callable[[np.ndarray], np.ndarray]:
-    """X(y): half width of the guessed flowing zone at height y (above the orifice).
+def orifice_load_path(case: Case, forms: GranularForms, floor_pressure: float
+                      ) -> LoadPath | None:
+    """Silos and hoppers: open the traction-free orifice gradually ("gate opening").
 
-    Hopper: the wall itself (mass flow). Flat silo: from the orifice edge up to the walls
-    at 60 deg from the floor (the stagnant corner zones of flat-bottomed silos), then the
-    whole width.
+    The orifice (or outlet) starts loaded by the Janssen pressure at the floor, so that
+    the material at rest under Janssen's pressure (the guess) nearly solves the problem;
+    its normal stress is then walked to 0 (traction free) at the first, large eps, and
+    the regularisation afterwards (LoadPath.eps_hat = inf). Started directly with a free
+    orifice, Newton meets the singular orifice edges (Coulomb floor against a free
+    boundary) and the vanishing pressure along the orifice with a state at rest, and
+    stalls at every eps.
     """
-    g = case.geometry
-    half = 0.5 * g.width
-    if g.kind == "hopper":
-        a, slope = 0.5 * g.outlet_width, math.tan(math.radians(g.half_angle_deg))
-    else:
-        a, slope = 0.5 * g.orifice_width, 1.0 / math.tan(math.radians(60.0))
-    return lambda y: np.minimum(half, a + np.maximum(y, 0.0) * slope)
-
-
-def beverloo_flow_rate(case: Case, C: float = 1.0, k: float = 1.5) -> float:
-    """Beverloo's 2D discharge W = C rho_b sqrt(g) (D - k d)^1.5 [kg/(m s), whole width]."""
-    g = case.geometry
-    D = g.orifice_width if g.kind == "silo" else g.outlet_width
-    rho_b = case.material.grain_density * case.material.rheology.phi_max
-    opening = max(D - k * case.material.grain_diameter, 0.5 * D)
-    return C * rho_b * math.sqrt(case.gravity_magnitude) * opening ** 1.5
-
-
-def discharge_guess(case: Case, forms: GranularForms, shape: float = 0.5) -> None:
-    """A rough discharge for silos and hoppers: Beverloo's flow rate, carried by the
-    velocity of a stream function, and Janssen's pressure relieved near the orifice.
-
-    psi = (Q/2) f(x / X(y)), f(s) = s (1 + shape (1 - s)) for s < 1 and 1 beyond, with X
-    from ``flowing_half_width`` and Q the bulk volume flow of ``beverloo_flow_rate``
-    (whole width); u = (dpsi/dy, -dpsi/dx). psi is constant on walls and floor (no
-    penetration: the Nitsche penalty would otherwise dominate the first residual) and on
-    the axis; the flow enters through the top and leaves through the orifice. The
-    pressure is Janssen's (already in ``forms``) times r^2 / (r^2 + D^2), r the distance
-    from the orifice centre: the traction-free orifice carries no pressure.
-    """
-    g = case.geometry
-    D = g.orifice_width if g.kind == "silo" else g.outlet_width
-    rho_b = case.material.grain_density * case.material.rheology.phi_max
-    half_flow = 0.5 * beverloo_flow_rate(case) / rho_b
-    X = flowing_half_width(case)
-
-    def psi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        s = np.clip(np.abs(x) / X(y), 0.0, 1.0)
-        return half_flow * s * (1 + shape * (1 - s)) * np.sign(x + 1e-300)
-
-    def velocity(x: np.ndarray) -> np.ndarray:
-        h = 1e-6 * g.width
-        dpsi_dy = (psi(x[0], x[1] + h) - psi(x[0], np.maximum(x[1] - h, 0.0))) \
-            / (x[1] + h - np.maximum(x[1] - h, 0.0))
-        dpsi_dx = (psi(x[0] + h, x[1]) - psi(x[0] - h, x[1])) / (2 * h)
-        return np.vstack([dpsi_dy, -dpsi_dx])
-
-    forms.velocity.interpolate(velocity)
-    relief = fem.Function(forms.pressure.function_space)
-    relief.interpolate(lambda x: (x[0] ** 2 + x[1] ** 2) / (x[0] ** 2 + x[1] ** 2 + D * D))
-    forms.pressure.x.array[:] *= relief.x.array
+    name = next((n for n in ("orifice", "outlet") if n in forms.boundary_constants), None)
+    if name is None or floor_pressure <= 0:
+        return None
+    return LoadPath(constants=[forms.boundary_constants[name]], start=[floor_pressure],
+                    end=[0.0], label=f"{name} stress", eps_hat=math.inf)
 
 
 def developing_chute_load_path(case: Case, forms: GranularForms, ref: ChuteReference,

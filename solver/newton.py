@@ -417,7 +417,7 @@ class ContinuationSolver:
         a single stage at the start if ``path.eps_hat`` is not below it, the whole walk
         (load walked at its end) if ``path.eps_hat`` is None or below the final eps."""
         e0, e1 = schedule.eps_hat
-        if path.eps_hat is not None and path.eps_hat >= e0:     # load first, at the start
+        if path.eps_hat is not None and path.eps_hat >= e0:     # load first, at the start eps
             u0 = schedule.eps_u_hat[0]
             return [dataclasses.replace(schedule, eps_hat=(e0, e0), eps_u_hat=(u0, u0)),
                     dataclasses.replace(schedule, max_backoff=0.0)]

@@ -1,0 +1,36 @@
+# Hopper discharging through a traction-free outlet (DESIGN.md §3, §5): walls inclined
+# at half_angle_deg from the vertical from the outlet up to the bin width, then
+# vertical to the top, which keeps the fill level (surcharge, inflow allowed). Coulomb
+# walls. The discharge rate is a result (summary mass_flow_rate, whole width).
+name: hopper
+material:
+  grain_diameter: 1.0e-3
+  grain_density: 2500.0
+  rheology: {model: pouliquen, mu_s_deg: 20.9, mu_2_deg: 32.76, I0: 0.279, phi_max: 0.6, phi_min: 0.5}
+gravity: [0.0, -9.81]
+geometry:
+  kind: hopper
+  width: 0.1                  # bin width
+  height: 0.2                 # fill height above the outlet
+  outlet_width: 0.02          # D = 20 d
+  half_angle_deg: 30.0        # converging walls reach the bin width at y = 69 mm
+  symmetry: true
+walls:
+  friction_angle_deg: 25.0
+top:
+  surcharge: 50.0             # Pa; inflow allowed through the top
+mesh:
+  cell_size: 5.0e-3
+  wall_cell_size: 1.25e-3
+output:
+  dir: results/hopper
+  profiles:
+    - {name: outlet, start: [0.0, 0.0], end: [0.01, 0.0], points: 101}
+    - {name: axis, start: [0.0, 0.0], end: [0.0, 0.2], points: 401}
+    - {name: mid, start: [0.0, 0.1], end: [0.05, 0.1], points: 201}
+    - {name: throat, start: [0.0, 0.02], end: [0.02154700538, 0.02], points: 101}
+solver:
+  regularization:
+    pressure_floor: 1.0       # p_floor = rho_p g d: sqrt(p) stays finite along the free outlet
+    slip_eps: 1.0e-4          # (1e-5: the last eps steps stall where the inclined wall
+                              #  sticks below the bin corner)

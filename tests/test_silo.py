@@ -1,0 +1,103 @@
+"""Flat-bottomed silo discharging through a traction-free slot (cases/silo_flat.yaml):
+convergence, mass balance and the discharge rate against Beverloo's law (DESIGN.md §3).
+
+Three orifice widths D = 10, 15, 20 d on a coarse mesh (1 cm bulk cells, 1.25 mm along
+walls, floor and orifice; 6.6-7.5k unknowns, ~15 s each), the silo of the case with the
+fill height halved to H = 0.1 m (the discharge does not depend on it: 15.88 kg/(m s) at
+D = 20 d here against 15.86 at H = 0.2 m on the case's mesh).
+
+Measured on this mesh, D = 10, 15, 20 mm: W = 5.17, 9.99, 15.88 kg/(m s). Beverloo's
+W = C rho_b sqrt(g) (D - k d)^1.5 with rho_b = rho_p phi_max fits them with C = 1.295,
+k = 1.05 (relative rms 0.3 %); a free power law W ~ D^n gives n = 1.62. Four widths
+(8, 12, 16, 20 mm: 3.57, 6.93, 11.10, 15.88 kg/(m s)) give C = 1.29, k = 1.04. The
+k d correction is of the size of the orifice cells here: it carries discretisation error
+(the orifice edges are singular points, Coulomb floor against a free boundary) as much
+as physics, and the tolerances below are loose accordingly.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import curve_fit
+
+from solver.case import Case, load_case
+from solver.output import read_profile
+from solver.simulate import run_case
+
+ROOT = Path(__file__).resolve().parents[1]
+CASE = ROOT / "cases" / "silo_flat.yaml"
+WIDTHS = (0.010, 0.015, 0.020)
+
+
+def silo_case(orifice_width: float) -> Case:
+    data = load_case(CASE).model_dump(mode="json")
+    data["name"] = f"silo_D{orifice_width * 1e3:.0f}mm"
+    data["geometry"].update(orifice_width=orifice_width, height=0.1)
+    data["mesh"].update(cell_size=1.0e-2, wall_cell_size=1.25e-3)
+    data["output"] = {"vtk": False, "profiles": [
+        {"name": "orifice", "start": [0.0, 0.0], "end": [0.5 * orifice_width, 0.0],
+         "points": 51}]}
+    return Case.model_validate(data)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[float, tuple[Case, dict, Path]]:
+    results = {}
+    for width in WIDTHS:
+        case = silo_case(width)
+        out = tmp_path_factory.mktemp(case.name)
+        results[width] = (case, run_case(case, out), out)
+    return results
+
+
+def test_converges(runs):
+    for case, summary, _ in runs.values():
+        assert summary["status"] == "converged", case.name
+        assert summary["newton"]["final_eps_hat"] == pytest.approx(1e-6)
+
+
+def test_mass_balance(runs):
+    """What enters through the top leaves through the orifice (whole width, to 1e-8)."""
+    for _, summary, _ in runs.values():
+        assert summary["mass_flow_rate"] > 0
+        assert summary["mass_flow_in"] == pytest.approx(summary["mass_flow_rate"], rel=1e-8)
+        assert summary["mass_balance_relative_error"] <= 1e-8
+
+
+def test_beverloo(runs):
+    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.29, k = 1.04 measured), and a free
+    power law W ~ D^n has n = 1.62 (the k d shift steepens the apparent exponent)."""
+    case = next(iter(runs.values()))[0]
+    rho_b = case.material.grain_density * case.material.rheology.phi_max
+    g, d = case.gravity_magnitude, case.material.grain_diameter
+    D = np.array(sorted(runs))
+    W = np.array([runs[w][1]["mass_flow_rate"] for w in sorted(runs)])
+    print(f"Beverloo: D = {D} m, W = {W} kg/(m s)")
+
+    def beverloo(D, C, k):
+        return C * rho_b * math.sqrt(g) * np.clip(D - k * d, 1e-9, None) ** 1.5
+
+    (C, k), _ = curve_fit(beverloo, D, W, p0=(1.0, 1.5))
+    assert np.sqrt(np.mean((beverloo(D, C, k) / W - 1) ** 2)) <= 0.02
+    assert 0.8 <= C <= 1.8
+    assert -1.0 <= k <= 3.0
+    n = np.polyfit(np.log(D), np.log(W), 1)[0]
+    assert 1.4 <= n <= 1.8
+
+
+def test_orifice_is_traction_free(runs):
+    """Away from its edges (the last cell, a singular point) the orifice carries a
+    pressure below the case's pressure floor p_floor = rho_p g d (-7.8 .. -4.7 Pa measured
+    against ~1 kPa in the silo): sqrt(p) is evaluated at the floored p there, and the
+    grains leave downwards everywhere."""
+    case, _, out = runs[0.020]
+    p_floor = (case.solver.regularization.pressure_floor * case.material.grain_density
+               * case.gravity_magnitude * case.material.grain_diameter)
+    profile = read_profile(out / "profile_orifice.csv")
+    inner = profile["x"] <= 0.35 * case.geometry.orifice_width
+    assert np.max(np.abs(profile["pressure"][inner])) <= p_floor
+    assert np.all(profile["u_y"] < 0)
