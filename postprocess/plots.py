@@ -210,3 +210,64 @@ def _save(figure: Figure, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=150)
     return path
+
+
+def plot_speed_contour(source: str | Path | Any, path: str | Path, level: float,
+                       low: float | None = None, title: str | None = None) -> Path:
+    """Speed |u| in a log colour scale (clipped below at ``low``, default level/100) with
+    the contour |u| = ``level`` drawn in white: stagnant zones of a silo, for example.
+
+    Rendered off-screen by pyvista when this machine can, else by matplotlib.
+    """
+    grid = read_solution(source) if isinstance(source, (str, Path)) else source
+    low = level / 100 if low is None else low
+    surface = grid.extract_surface(nonlinear_subdivision=3, algorithm="dataset_surface")
+    surface = surface.triangulate()
+    speed = np.linalg.norm(np.asarray(surface.point_data["velocity"]), axis=1)
+    surface.point_data["speed"] = np.maximum(speed, low)
+    if offscreen_window():
+        return _speed_pyvista(surface, Path(path), level, low, title)
+    return _speed_matplotlib(surface, Path(path), level, low, title)
+
+
+def _speed_pyvista(surface: Any, path: Path, level: float, low: float,
+                   title: str | None) -> Path:
+    import pyvista as pv
+
+    os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = offscreen_window()
+    height = int(600 * np.clip(_aspect(surface), 0.5, 3.0)) + 150
+    plotter = pv.Plotter(off_screen=True, window_size=(650, height), border=False)
+    plotter.add_mesh(surface, scalars="speed", log_scale=True, cmap="viridis", lighting=False,
+                     clim=(low, float(surface.point_data["speed"].max())),
+                     scalar_bar_args={"title": "speed |u| [m/s] (log)", "n_labels": 5,
+                                      "fmt": "%.1e", "title_font_size": 16,
+                                      "label_font_size": 12})
+    contour = surface.contour([level], scalars="speed")
+    if contour.n_points:
+        plotter.add_mesh(contour, color="white", line_width=3)
+    if title:
+        plotter.add_text(title, font_size=10, position="upper_edge")
+    plotter.view_xy()
+    plotter.reset_camera(bounds=surface.bounds)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    plotter.screenshot(str(path))
+    plotter.close()
+    return path
+
+
+def _speed_matplotlib(surface: Any, path: Path, level: float, low: float,
+                      title: str | None) -> Path:
+    from matplotlib.colors import LogNorm
+
+    triangulation = Triangulation(surface.points[:, 0], surface.points[:, 1],
+                                  surface.regular_faces)
+    speed = np.asarray(surface.point_data["speed"])
+    figure = Figure(figsize=(5, 4 * float(np.clip(_aspect(surface), 0.5, 3.0)) + 1),
+                    layout="constrained")
+    axes = figure.subplots()
+    image = axes.tripcolor(triangulation, speed, shading="gouraud", cmap="viridis",
+                           norm=LogNorm(vmin=low, vmax=speed.max()))
+    axes.tricontour(triangulation, speed, levels=[level], colors="white", linewidths=1.5)
+    figure.colorbar(image, ax=axes, label="speed |u| [m/s]")
+    axes.set(aspect="equal", xlabel="x [m]", ylabel="y [m]", title=title or "")
+    return _save(figure, path)

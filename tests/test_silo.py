@@ -8,7 +8,9 @@ D = 20 d here against 15.86 at H = 0.2 m on the case's mesh).
 
 Measured on this mesh, D = 10, 15, 20 mm: W = 5.17, 9.99, 15.88 kg/(m s). Beverloo's
 W = C rho_b sqrt(g) (D - k d)^1.5 with rho_b = rho_p phi_max fits them with C = 1.295,
-k = 1.05 (relative rms 0.3 %); a free power law W ~ D^n gives n = 1.62. Four widths
+k = 1.05 (relative rms 0.3 %). The free exponent, n of W = A (D - k d)^n with A, k, n
+all free (exact through 3 points), is 1.58 (k = 0.34); a pure power law W ~ D^n, which
+folds the k d shift into n, has slope 1.62. Four widths
 (8, 12, 16, 20 mm: 3.57, 6.93, 11.10, 15.88 kg/(m s)) give C = 1.29, k = 1.04. The
 k d correction is of the size of the orifice cells here: it carries discretisation error
 (the orifice edges are singular points, Coulomb floor against a free boundary) as much
@@ -17,13 +19,12 @@ as physics, and the tolerances below are loose accordingly.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.optimize import curve_fit
 
+from postprocess.silo import beverloo_fit, pure_power_law_exponent, shifted_power_law_fit
 from solver.case import Case, load_case
 from solver.output import read_profile
 from solver.simulate import run_case
@@ -69,24 +70,23 @@ def test_mass_balance(runs):
 
 
 def test_beverloo(runs):
-    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.29, k = 1.04 measured), and a free
-    power law W ~ D^n has n = 1.62 (the k d shift steepens the apparent exponent)."""
+    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.29, k = 1.05 measured), and the free
+    exponent n of W = A (D - k d)^n (A, k, n fitted) is within 0.2 of 1.5 (1.58 measured;
+    the pure log-log slope, 1.62, is printed only: the k d shift steepens it)."""
     case = next(iter(runs.values()))[0]
     rho_b = case.material.grain_density * case.material.rheology.phi_max
     g, d = case.gravity_magnitude, case.material.grain_diameter
     D = np.array(sorted(runs))
     W = np.array([runs[w][1]["mass_flow_rate"] for w in sorted(runs)])
-    print(f"Beverloo: D = {D} m, W = {W} kg/(m s)")
-
-    def beverloo(D, C, k):
-        return C * rho_b * math.sqrt(g) * np.clip(D - k * d, 1e-9, None) ** 1.5
-
-    (C, k), _ = curve_fit(beverloo, D, W, p0=(1.0, 1.5))
-    assert np.sqrt(np.mean((beverloo(D, C, k) / W - 1) ** 2)) <= 0.02
-    assert 0.8 <= C <= 1.8
-    assert -1.0 <= k <= 3.0
-    n = np.polyfit(np.log(D), np.log(W), 1)[0]
-    assert 1.4 <= n <= 1.8
+    fit = beverloo_fit(D, W, rho_b, g, d)
+    free = shifted_power_law_fit(D, W, d)
+    print(f"Beverloo: D = {D} m, W = {W} kg/(m s): C = {fit.C:.4f}, k = {fit.k:.3f}; free "
+          f"n = {free.n:.4f} (k = {free.k:.3f}); log-log slope {pure_power_law_exponent(D, W):.4f}")
+    assert fit.rms <= 0.02
+    assert 0.8 <= fit.C <= 1.8
+    assert -1.0 <= fit.k <= 3.0
+    assert free.rms <= 1e-6          # three widths, three parameters: an exact fit
+    assert abs(free.n - 1.5) <= 0.2
 
 
 def test_orifice_is_traction_free(runs):
