@@ -213,9 +213,11 @@ def _save(figure: Figure, path: str | Path) -> Path:
 
 
 def plot_speed_contour(source: str | Path | Any, path: str | Path, level: float,
-                       low: float | None = None, title: str | None = None) -> Path:
+                       low: float | None = None, title: str | None = None,
+                       mirror: bool = False) -> Path:
     """Speed |u| in a log colour scale (clipped below at ``low``, default level/100) with
     the contour |u| = ``level`` drawn in white: stagnant zones of a silo, for example.
+    ``mirror``: a half-domain solution is drawn with its mirror image about x = 0.
 
     Rendered off-screen by pyvista when this machine can, else by matplotlib.
     """
@@ -223,6 +225,8 @@ def plot_speed_contour(source: str | Path | Any, path: str | Path, level: float,
     low = level / 100 if low is None else low
     surface = grid.extract_surface(nonlinear_subdivision=3, algorithm="dataset_surface")
     surface = surface.triangulate()
+    if mirror:
+        surface = surface.merge(surface.reflect((1.0, 0.0, 0.0), point=(0.0, 0.0, 0.0)))
     speed = np.linalg.norm(np.asarray(surface.point_data["velocity"]), axis=1)
     surface.point_data["speed"] = np.maximum(speed, low)
     if offscreen_window():
@@ -235,12 +239,15 @@ def _speed_pyvista(surface: Any, path: Path, level: float, low: float,
     import pyvista as pv
 
     os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = offscreen_window()
-    height = int(600 * np.clip(_aspect(surface), 0.5, 3.0)) + 150
-    plotter = pv.Plotter(off_screen=True, window_size=(650, height), border=False)
+    aspect = float(np.clip(_aspect(surface), 0.3, 3.0))
+    height = 900
+    plotter = pv.Plotter(off_screen=True, window_size=(int(0.9 * height / aspect) + 260, height),
+                         border=False)
     plotter.add_mesh(surface, scalars="speed", log_scale=True, cmap="viridis", lighting=False,
                      clim=(low, float(surface.point_data["speed"].max())),
-                     scalar_bar_args={"title": "speed |u| [m/s] (log)", "n_labels": 5,
-                                      "fmt": "%.1e", "title_font_size": 16,
+                     scalar_bar_args={"title": "speed [m/s]", "n_labels": 5, "fmt": "%.1e",
+                                      "vertical": True, "position_x": 0.8, "position_y": 0.1,
+                                      "height": 0.8, "title_font_size": 16,
                                       "label_font_size": 12})
     contour = surface.contour([level], scalars="speed")
     if contour.n_points:
@@ -248,7 +255,10 @@ def _speed_pyvista(surface: Any, path: Path, level: float, low: float,
     if title:
         plotter.add_text(title, font_size=10, position="upper_edge")
     plotter.view_xy()
-    plotter.reset_camera(bounds=surface.bounds)
+    plotter.enable_parallel_projection()
+    x0, x1, y0, y1 = surface.bounds[:4]
+    plotter.set_focus((0.5 * (x0 + x1) + 0.12 * (x1 - x0), 0.5 * (y0 + y1), 0.0))
+    plotter.camera.parallel_scale = 0.55 * (y1 - y0)
     path.parent.mkdir(parents=True, exist_ok=True)
     plotter.screenshot(str(path))
     plotter.close()

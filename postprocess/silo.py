@@ -97,10 +97,12 @@ def janssen_wall_stress(depth: np.ndarray, K: float, rho_b: float, g: float, hal
 
 @dataclass(frozen=True)
 class JanssenFit:
-    """K fitted to a wall normal stress profile; ``rms``: relative rms misfit; ``length``:
-    the Janssen length b/(K tan(delta)); ``saturated``: sigma_n at infinite depth."""
+    """K fitted to a wall normal stress profile with wall friction ``tan_delta``;
+    ``rms``: rms misfit over the mean stress of the fitted range; ``length``: the Janssen
+    length b/(K tan(delta)); ``saturated``: sigma_n at infinite depth, rho_b g b/tan(delta)."""
 
     K: float
+    tan_delta: float
     rms: float
     length: float
     saturated: float
@@ -108,25 +110,31 @@ class JanssenFit:
 
 def fit_janssen(depth: np.ndarray, sigma_n: np.ndarray, rho_b: float, g: float,
                 half_width: float, tan_delta: float, surcharge: float) -> JanssenFit:
-    """Least squares (relative residuals) of the stress ratio K in Janssen's sigma_n(z)."""
+    """Least squares (in Pa: the few points next to the top, where sigma_n is small and
+    the top's corner is singular, weigh no more than others) of K in Janssen's sigma_n(z)."""
     depth, sigma_n = np.asarray(depth, dtype=float), np.asarray(sigma_n, dtype=float)
+    scale = float(np.mean(sigma_n))
 
     def residual(q: np.ndarray) -> np.ndarray:
-        return janssen_wall_stress(depth, q[0], rho_b, g, half_width, tan_delta,
-                                   surcharge) / sigma_n - 1
+        return (janssen_wall_stress(depth, q[0], rho_b, g, half_width, tan_delta,
+                                    surcharge) - sigma_n) / scale
 
     fit = least_squares(residual, x0=(1.0,), bounds=([1e-3], [1e3]))
     K = float(fit.x[0])
-    return JanssenFit(K, float(np.sqrt(np.mean(residual(fit.x) ** 2))),
+    return JanssenFit(K, tan_delta, float(np.sqrt(np.mean(residual(fit.x) ** 2))),
                       half_width / (K * tan_delta), rho_b * g * half_width / tan_delta)
 
 
-def wall_normal_stress(source: Any, wall_x: float, heights: np.ndarray,
-                       step: float) -> dict[str, np.ndarray]:
-    """Compressive normal stress on a vertical wall x = wall_x of a solution:
-    sigma_n = p - 2 eta du_x/dx (Cauchy stress -p I + 2 eta D(u), DESIGN.md §1), with
-    du_x/dx by a one-sided difference over ``step`` into the fluid (inside the wall cells,
-    where the P2 velocity is a polynomial). Returns columns y, pressure, sigma_n."""
+def wall_stresses(source: Any, wall_x: float, heights: np.ndarray,
+                  step: float) -> dict[str, np.ndarray]:
+    """Stresses on a vertical wall x = wall_x of a solution, from the Cauchy stress
+    -p I + 2 eta D(u) (DESIGN.md §1): the compressive normal stress
+    sigma_n = p - 2 eta du_x/dx and the shear stress |tau| = eta |du_y/dx + du_x/dy|
+    (du_x/dy = 0 on the wall, u.n = 0), with the x-derivatives by a one-sided difference
+    over ``step`` into the material (inside the wall cells, where the P2 velocity is a
+    polynomial). Returns columns y, pressure, sigma_n, tau and the mobilised wall
+    friction tau / sigma_n (at most tan(delta) on a Coulomb wall; below it where the
+    wall sticks)."""
     grid = read_solution(source) if not hasattr(source, "point_data") else source
     heights = np.asarray(heights, dtype=float)
     inward = -math.copysign(1.0, wall_x)
@@ -135,8 +143,11 @@ def wall_normal_stress(source: Any, wall_x: float, heights: np.ndarray,
     inside = sample_points(grid, np.column_stack([np.full_like(heights, wall_x + inward * step),
                                                   heights]), fields=())
     dux_dx = (inside["u_x"] - at_wall["u_x"]) / (inward * step)
+    duy_dx = (inside["u_y"] - at_wall["u_y"]) / (inward * step)
     sigma_n = at_wall["pressure"] - 2 * at_wall["viscosity"] * dux_dx
-    return {"y": heights, "pressure": at_wall["pressure"], "sigma_n": sigma_n}
+    tau = np.abs(at_wall["viscosity"] * duy_dx)
+    return {"y": heights, "pressure": at_wall["pressure"], "sigma_n": sigma_n, "tau": tau,
+            "friction": tau / sigma_n}
 
 
 @dataclass(frozen=True)

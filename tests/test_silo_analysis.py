@@ -11,7 +11,7 @@ import pytest
 import pyvista as pv
 
 from postprocess.silo import (beverloo_fit, dead_zone, fit_janssen, janssen_wall_stress,
-                              pure_power_law_exponent, shifted_power_law_fit, wall_normal_stress)
+                              pure_power_law_exponent, shifted_power_law_fit, wall_stresses)
 
 D = np.array([6, 8, 10, 12, 15, 20, 25]) * 1e-3
 d, g, rho_b = 1e-3, 9.81, 1500.0
@@ -76,18 +76,23 @@ def test_dead_zone_of_a_given_corner_region():
     assert zone.area == pytest.approx(0.01 * 0.02, rel=0.1)
 
 
-def test_wall_normal_stress_adds_the_viscous_normal_stress():
-    """sigma_n = p - 2 eta du_x/dx with linear fields (interpolated exactly)."""
+def test_wall_stresses_from_pressure_and_viscous_stress():
+    """sigma_n = p - 2 eta du_x/dx, tau = eta du_y/dx with linear fields (interpolated
+    exactly)."""
     width, spacing = 0.1, 1e-3
     grid = _grid(width, 0.1, spacing)
     x, y = grid.points[:, 0], grid.points[:, 1]
     velocity = np.zeros((grid.n_points, 3))
     velocity[:, 0] = 0.3 * (x - 0.5 * width)
+    velocity[:, 1] = -0.2 - 5.0 * (0.5 * width - x)
     grid.point_data["velocity"] = velocity
     grid.point_data["pressure"] = 100.0 + 1000.0 * y
     grid.point_data["solid_fraction"] = np.full(grid.n_points, 0.6)
     grid.point_data["viscosity"] = np.full(grid.n_points, 2.0)
     heights = np.linspace(0.0, 0.1, 11)
-    wall = wall_normal_stress(grid, 0.5 * width, heights, step=1e-5)
+    wall = wall_stresses(grid, 0.5 * width, heights, step=1e-5)
+    sigma_n = 100.0 + 1000.0 * heights - 2 * 2.0 * 0.3
     assert np.allclose(wall["pressure"], 100.0 + 1000.0 * heights)
-    assert np.allclose(wall["sigma_n"], 100.0 + 1000.0 * heights - 2 * 2.0 * 0.3)
+    assert np.allclose(wall["sigma_n"], sigma_n)
+    assert np.allclose(wall["tau"], 2.0 * 5.0)
+    assert np.allclose(wall["friction"], 10.0 / sigma_n)
