@@ -7,18 +7,21 @@ fill height halved to H = 0.1 m (the discharge does not depend on it: 15.88 kg/(
 D = 20 d here against 15.86 at H = 0.2 m on the case's mesh).
 
 Measured on this mesh, D = 10, 15, 20 mm: W = 5.17, 9.99, 15.88 kg/(m s). Beverloo's
-W = C rho_b sqrt(g) (D - k d)^1.5 with rho_b = rho_p phi_max fits them with C = 1.295,
-k = 1.05 (relative rms 0.3 %). The free exponent, n of W = A (D - k d)^n with A, k, n
-all free (exact through 3 points), is 1.58 (k = 0.34); a pure power law W ~ D^n, which
-folds the k d shift into n, has slope 1.62. Four widths
-(8, 12, 16, 20 mm: 3.57, 6.93, 11.10, 15.88 kg/(m s)) give C = 1.29, k = 1.04. The
-k d correction is of the size of the orifice cells here: it carries discretisation error
+W = C rho_b sqrt(g) (D - k d)^1.5 with rho_b = rho_p phi_max fits them with C = 1.288,
+k = 1.00 (least squares in relative residuals, postprocess.silo.beverloo_fit; relative rms
+0.25 %). The free exponent, n of W = A (D - k d)^n with A, k, n all free (exact through
+3 points), is 1.588 (k = 0.26); a pure power law W ~ D^n, which folds the k d shift into
+n, has slope 1.62. The k d correction is of the size of the orifice cells here: it carries discretisation error
 (the orifice edges are singular points, Coulomb floor against a free boundary) as much
 as physics, and the tolerances below are loose accordingly.
 """
 
 from __future__ import annotations
 
+import csv
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -70,8 +73,8 @@ def test_mass_balance(runs):
 
 
 def test_beverloo(runs):
-    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.29, k = 1.05 measured), and the free
-    exponent n of W = A (D - k d)^n (A, k, n fitted) is within 0.2 of 1.5 (1.58 measured;
+    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.288, k = 1.00 measured), and the free
+    exponent n of W = A (D - k d)^n (A, k, n fitted) is within 0.2 of 1.5 (1.588 measured;
     the pure log-log slope, 1.62, is printed only: the k d shift steepens it)."""
     case = next(iter(runs.values()))[0]
     rho_b = case.material.grain_density * case.material.rheology.phi_max
@@ -101,3 +104,30 @@ def test_orifice_is_traction_free(runs):
     inner = profile["x"] <= 0.35 * case.geometry.orifice_width
     assert np.max(np.abs(profile["pressure"][inner])) <= p_floor
     assert np.all(profile["u_y"] < 0)
+
+
+def test_sweep_on_two_ranks(runs, tmp_path):
+    """`mpirun -n 2 granflow sweep --set geometry.orifice_width=0.015,0.02`: one CSV row per
+    run, the second started from the first's solution (on another mesh), and the rates of
+    the serial runs, which each started from their own guess."""
+    case = runs[0.015][0]
+    case_file = tmp_path / "silo.yaml"
+    case_file.write_text(json.dumps(case.model_dump(mode="json")))
+    mpirun = Path(sys.executable).parent / "mpirun"
+    result = subprocess.run([str(mpirun), "-n", "2", sys.executable, "-m", "solver.cli", "sweep",
+                             str(case_file), "--set", "geometry.orifice_width=0.015,0.02",
+                             "--out", str(tmp_path / "sweep")],
+                            capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert result.returncode == 0, result.stderr[-3000:]
+    with (tmp_path / "sweep" / "sweep.csv").open() as stream:
+        rows = list(csv.DictReader(stream))
+    assert [float(r["geometry.orifice_width"]) for r in rows] == [0.015, 0.020]
+    assert all(r["status"] == "converged" and r["ranks"] == "2" for r in rows)
+    assert rows[1]["warm_start.converged"] == "True"
+    for row in rows:
+        serial = runs[float(row["geometry.orifice_width"])][1]
+        print(f"D = {row['geometry.orifice_width']}: {row['mass_flow_rate']} on 2 ranks "
+              f"({row['newton_iterations']} its), {serial['mass_flow_rate']} serial "
+              f"({serial['newton_iterations']} its)")
+        assert float(row["mass_flow_rate"]) == pytest.approx(serial["mass_flow_rate"], rel=1e-6)
+        assert float(row["mass_balance_relative_error"]) <= 1e-8
