@@ -232,6 +232,10 @@ class Continuation(_Strict):
     max_stages: int = _field(40, "bound on continuation stages (failed ones included)", ge=1)
     predictor: bool = _field(True, "start each stage from the secant extrapolation (linear in "
                              "eps) of the last two converged states")
+    warm_start_decades: float = _field(
+        2.0, "sweeps: each run keeps its converged state this many decades of eps above the "
+        "end; the next run (same geometry and mesh) starts there and walks only the rest; if "
+        "that fails, its own guess and the whole walk", ge=0)
 
 
 class Newton(_Strict):
@@ -390,22 +394,28 @@ def load_case(path: str | Path) -> Case:
     if not isinstance(data, dict):
         raise CaseError([f"{path}: (top level): expected a mapping of keys, got "
                          f"{type(data).__name__}"])
+    return validate_case(data, str(path), path.parent)
+
+
+def validate_case(data: dict[str, Any], where: str, folder: Path = Path(".")) -> Case:
+    """A case from its parsed keys; CaseError with one line "<where>: key.path: problem"
+    per problem. A relative ``geometry.file`` is looked up in ``folder``."""
     try:
         case = Case.model_validate(data)
     except ValidationError as err:
         problems = []
         for error in err.errors():
             loc, message = _split_key(error)
-            problems.append(f"{path}: {_key_path(loc)}: {message}")
+            problems.append(f"{where}: {_key_path(loc)}: {message}")
         raise CaseError(problems) from None
     if isinstance(case.geometry, MshGeometry):
-        msh = case.geometry.file if case.geometry.file.is_absolute() else path.parent / case.geometry.file
+        msh = case.geometry.file if case.geometry.file.is_absolute() else folder / case.geometry.file
         if not msh.is_file():
-            raise CaseError([f"{path}: geometry.file: file not found: {msh}"])
+            raise CaseError([f"{where}: geometry.file: file not found: {msh}"])
         case = case.model_copy(update={"geometry": case.geometry.model_copy(update={"file": msh})})
     errors, _ = physical_checks(case)
     if errors:
-        raise CaseError([f"{path}: {e}" for e in errors])
+        raise CaseError([f"{where}: {e}" for e in errors])
     return case
 
 

@@ -1,4 +1,4 @@
-"""The `granflow` command line: run, validate, reference.
+"""The `granflow` command line: run, sweep, validate, reference.
 
 Exit codes (DESIGN.md §5): 0 converged / valid, 2 invalid input, 3 no convergence.
 """
@@ -83,6 +83,45 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import solver.environment  # noqa: F401  (MPI before dolfinx)
+    from mpi4py import MPI
+
+    from solver.sweep import SWEEP_CSV, Setting, run_sweep, sweep_cases
+
+    comm = MPI.COMM_WORLD
+    root = comm.rank == 0
+    case = _load(args.case)
+    try:
+        settings = [Setting.parse(text) for text in args.set]
+        cases = sweep_cases(case, args.case, settings)
+    except ValueError as err:
+        if root:
+            console.print(f"[red]error[/red] {args.case}: {err}", soft_wrap=True)
+        return EXIT_INVALID
+    except CaseError as err:
+        if root:
+            for line in err.problems:
+                console.print(f"[red]error[/red] {line}", soft_wrap=True)
+        return EXIT_INVALID
+    out = Path(args.out) if args.out else case.output_dir / "sweep"
+
+    def on_run(index: int, row: dict) -> None:
+        if not root:
+            return
+        warm = "warm start" if row.get("warm_start.converged") else "own guess"
+        result = (f"[green]converged[/green] {row['newton_iterations']} its ({warm}), "
+                  f"{row['wall_time_s']:.1f} s, mass flow rate {row['mass_flow_rate']:.6g}"
+                  if row["status"] == "converged" else f"[red]failed[/red] {row['reason']}")
+        console.print(f"[{index + 1}/{len(cases)}] {row['run']}: {result}", soft_wrap=True)
+
+    rows = run_sweep(cases, out, comm, warm_start=not args.no_warm_start, on_run=on_run)
+    failed = sum(row["status"] != "converged" for row in rows)
+    if root:
+        console.print(f"{len(rows) - failed}/{len(rows)} converged -> {out / SWEEP_CSV}")
+    return EXIT_FAILED if failed else EXIT_OK
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="granflow", description=__doc__.splitlines()[0])
     sub = top.add_subparsers(dest="command", required=True)
@@ -94,6 +133,16 @@ def parser() -> argparse.ArgumentParser:
         if name != "validate":
             p.add_argument("--out", help="output folder (default: output.dir of the case)")
         p.set_defaults(func=func)
+    p = sub.add_parser("sweep", help="run a series of a case, one CSV of the summaries",
+                       description="Run CASE for every value (every combination) of the --set "
+                       "keys, each run from the previous solution; write <out>/sweep.csv.")
+    p.add_argument("case", help="case file (YAML)")
+    p.add_argument("--set", action="append", required=True, metavar="KEY.PATH=V1,V2,...",
+                   help="case key and its values (repeat for a product)")
+    p.add_argument("--out", help="output folder (default: <output.dir of the case>/sweep)")
+    p.add_argument("--no-warm-start", action="store_true",
+                   help="start every run from the case's own guess")
+    p.set_defaults(func=cmd_sweep)
     return top
 
 

@@ -195,6 +195,21 @@ class SolveResult:
     def iterations_per_stage(self) -> list[int]:
         return [s.iterations for s in self.stages]
 
+    def then(self, later: SolveResult) -> SolveResult:
+        """This attempt followed by ``later`` (e.g. a failed warm start, then the walk):
+        the outcome of ``later``, the work of both."""
+        offset = len(self.stages)
+        stages = self.stages + [dataclasses.replace(s, stage=s.stage + offset)
+                                for s in later.stages]
+        return dataclasses.replace(
+            later, stages=stages, total_iterations=self.total_iterations + later.total_iterations,
+            jacobian_assemblies=self.jacobian_assemblies + later.jacobian_assemblies,
+            linear_solves=self.linear_solves + later.linear_solves,
+            residual_evaluations=self.residual_evaluations + later.residual_evaluations,
+            wall_time_s=self.wall_time_s + later.wall_time_s,
+            failure_reason=(self.failure_reason if later.failure_reason is None
+                            else later.failure_reason))
+
 
 class ContinuationSolver:
     """Owns the NonlinearProblem (and its unique PETSc prefix) of a GranularForms.
@@ -222,6 +237,8 @@ class ContinuationSolver:
         self._first_norm = self._last_norm = 0.0
         self._final = True
         self._deadline, self._timed_out = math.inf, False
+        self.checkpoint: tuple[float, float, list] | None = None
+        self._checkpoint_from: float | None = None
         self.problem.solver.setConvergenceTest(self._converged)
         self._on_iteration: Callable[[IterationEvent], None] | None = None
         self._current: tuple[int, float, float] = (0, *forms.regularization)
@@ -304,15 +321,28 @@ class ContinuationSolver:
 
     def solve(self, on_iteration: Callable[[IterationEvent], None] | None = None,
               on_stage: Callable[[StageRecord], None] | None = None,
-              initial_state_is_limit: bool = False) -> SolveResult:
+              initial_state_is_limit: bool = False,
+              start_at: tuple[float, float] | None = None,
+              checkpoint_decades: float | None = None) -> SolveResult:
         """Walk the continuation schedule from the current state of the unknowns.
 
         initial_state_is_limit: the current state solves the unregularised (eps = 0)
         problem, e.g. an interpolated exact 1D solution; it then anchors the secant
         predictor of the first continuation step.
+        start_at: (eps_hat, eps_u_hat) where the walk starts instead, without back-off,
+        for a state that nearly solves the problem there (a sweep's previous solution at
+        the same eps); the caller falls back to the full walk if it fails.
+        checkpoint_decades: keep, as ``self.checkpoint`` = (eps_hat, eps_u_hat, state),
+        the first converged state at most this many decades above the end of the last
+        eps walk (at the full load): where the next run of a sweep starts (``start_at``).
         """
         self._on_iteration = on_iteration
+        self.checkpoint = None
         schedule = self.continuation
+        if start_at is not None:
+            schedule = dataclasses.replace(schedule, eps_hat=(start_at[0], schedule.eps_hat[1]),
+                                           eps_u_hat=(start_at[1], schedule.eps_u_hat[1]),
+                                           max_backoff=0.0)
         start = time.perf_counter()
         self._deadline, self._timed_out = start + schedule.time_limit_s, False
         jacobians_before = self.jacobian_assemblies
@@ -323,6 +353,8 @@ class ContinuationSolver:
             load_path.set(0.0)
             walks = self._split_for_load(schedule, load_path)
         counts = [0, 0]
+        self._checkpoint_from = None if checkpoint_decades is None or load_path is not None \
+            else walks[0].decades - checkpoint_decades
         target_reached, message, last_failure = self._walk_eps(
             walks[0], stages, on_stage, initial_state_is_limit, counts)
         if target_reached and load_path is not None:
@@ -332,6 +364,8 @@ class ContinuationSolver:
             counts[0] += self._load_counts[0]
             counts[1] += self._load_counts[1]
             if target_reached and len(walks) == 2:
+                self._checkpoint_from = None if checkpoint_decades is None \
+                    else walks[1].decades - checkpoint_decades
                 target_reached, message, failure = self._walk_eps(
                     walks[1], stages, on_stage, False, counts)
                 last_failure = failure if failure is not None else last_failure
@@ -379,6 +413,9 @@ class ContinuationSolver:
                     step = min(step * schedule.grow, schedule.max_step)
                 position = trial
                 history = [*history[-1:], (schedule.leading(trial), self.forms.state())]
+                if self.checkpoint is None and self._checkpoint_from is not None \
+                        and position >= self._checkpoint_from:
+                    self.checkpoint = (*schedule.point(position), history[-1][1])
                 if position >= decades:
                     target_reached, message = True, "converged"
                     break

@@ -68,7 +68,7 @@ class OutputFolder:
             for item in sorted(self.staging.iterdir()):
                 os.replace(item, self.directory / item.name)
             self.staging.rmdir()
-            _write_atomic(self.directory / SUMMARY, text)
+            write_atomic(self.directory / SUMMARY, text)
         _barrier(self.comm)
         return self.directory / SUMMARY
 
@@ -80,12 +80,13 @@ class OutputFolder:
             if log.exists():
                 os.replace(log, self.directory / log.name)
             shutil.rmtree(self.staging, ignore_errors=True)
-            _write_atomic(self.directory / SUMMARY, summary_text(summary, allow_nan=True))
+            write_atomic(self.directory / SUMMARY, summary_text(summary, allow_nan=True))
         _barrier(self.comm)
         return self.directory / SUMMARY
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file and rename it into place."""
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)

@@ -165,9 +165,84 @@ def newton_summary(result: SolveResult) -> dict[str, Any]:
             "solve_time_s": result.wall_time_s, "message": result.message}
 
 
+@dataclass
+class WarmStart:
+    """A solution handed to the next run of a sweep: the previous run's converged state
+    ``solver.continuation.warm_start_decades`` above the final eps (or at the final eps
+    if its walk was shorter), where the next run starts its walk.
+
+    Started from the final (smallest-eps) state instead, Newton fails even after a small
+    change of load: at eps_hat = 1e-6 the plug's creep responds stiffly (silo, surcharge
+    50 -> 80 Pa: no convergence in 25 iterations), and at a larger eps that state's creep
+    is far too slow (initial residual 10x the cold start's)."""
+
+    velocity: Any            # fem.Functions on the previous run's mesh
+    pressure: Any
+    multiplier: float | None
+    regularization: tuple[float, float]      # (eps_hat, eps_u_hat) of that state
+    domain: dict[str, Any]   # the previous case's geometry and mesh sections
+
+    @classmethod
+    def of(cls, case: Case, forms: GranularForms, solver: ContinuationSolver) -> WarmStart:
+        from dolfinx import fem
+
+        eps_hat, eps_u_hat, state = solver.checkpoint or (*forms.regularization, forms.state())
+        copies = []
+        for f, values in zip(forms.unknowns, state, strict=False):
+            copy = fem.Function(f.function_space)
+            copy.x.array[:] = values
+            copies.append(copy)
+        multiplier = None if forms.multiplier is None else float(state[2][0])
+        return cls(copies[0], copies[1], multiplier, (eps_hat, eps_u_hat), _domain_keys(case))
+
+    def fits(self, case: Case) -> bool:
+        """Same geometry and mesh. Across a change of geometry the previous solution is no
+        use: with the orifice edges moved (silo, D = 20 -> 15 mm) Newton from it fails."""
+        return self.domain == _domain_keys(case)
+
+    def apply(self, forms: GranularForms, comm: MPI.Comm) -> float:
+        """Set u and p of ``forms`` to this solution at every node its domain covers (the
+        case's own guess stays elsewhere, e.g. where a wider domain reaches past it);
+        returns the covered fraction of the nodes."""
+        covered, total = 0, 0
+        for new, old in ((forms.velocity, self.velocity), (forms.pressure, self.pressure)):
+            space = new.function_space
+            mine = space.tabulate_dof_coordinates()[:, :2]
+            counts = comm.allgather(len(mine))
+            offset = sum(counts[:comm.rank])
+            values = sample([old], np.concatenate(comm.allgather(mine)), comm)[0]
+            values = values[offset:offset + len(mine)].reshape(len(mine), -1)
+            inside = np.all(np.isfinite(values), axis=1)
+            array = new.x.array.reshape(len(mine), -1)
+            array[inside] = values[inside]
+            covered += comm.allreduce(int(inside.sum()))
+            total += comm.allreduce(len(mine))
+        if self.multiplier is not None and forms.multiplier is not None:
+            forms.multiplier.x.array[:] = self.multiplier
+        return covered / total
+
+
+def _domain_keys(case: Case) -> dict[str, Any]:
+    return case.model_dump(mode="json", include={"geometry", "mesh"})
+
+
 def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
              progress: Progress | None = None) -> dict[str, Any]:
     """Solve ``case`` and write its results into ``directory``; raise SolveFailed on failure."""
+    return solve_case(case, directory, comm, progress)[0]
+
+
+def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
+               progress: Progress | None = None, warm_start: WarmStart | None = None
+               ) -> tuple[dict[str, Any], WarmStart]:
+    """``run_case``, optionally started from a previous run's solution (``WarmStart``),
+    from which the last ``solver.continuation.warm_start_decades`` of the regularisation
+    walk are tried first; if that fails, the case's own guess and the full continuation
+    follow. Returns the summary and this run's solution (for the next run).
+
+    ``warm_start`` is not used (summary ``warm_start.skipped`` says why) by a fully
+    developed chute, whose own guess, the exact 1D solution, is better, nor across a
+    change of geometry or mesh (``WarmStart.fits``)."""
     progress = progress or Progress()
     start = time.perf_counter()
     folder = OutputFolder(directory, comm)
@@ -189,14 +264,39 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
 
     say(f"dofs: {forms.dofs} on {comm.size} rank(s)")
     solver = ContinuationSolver(forms, newton_options(case), continuation(case))
+    warm: dict[str, Any] = {"used": False}
+    if warm_start is not None and exact_guess:
+        warm["skipped"] = "the exact 1D guess is better"
+    elif warm_start is not None and not warm_start.fits(case):
+        warm["skipped"] = "geometry or mesh changed"
+    checkpoint = case.solver.continuation.warm_start_decades
     try:
-        result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
-                              initial_state_is_limit=exact_guess)
+        result = None
+        if warm_start is not None and "skipped" not in warm:
+            own_guess, own_path = forms.state(), forms.load_path
+            warm["covered_fraction"] = warm_start.apply(forms, comm)
+            forms.load_path = None
+            say(f"warm start from the previous solution at eps_hat = "
+                f"{warm_start.regularization[0]:.3g}")
+            result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
+                                  start_at=warm_start.regularization,
+                                  checkpoint_decades=checkpoint)
+            warm.update(used=True, converged=result.converged)
+            if not result.converged:
+                say("warm start failed: the case's own guess and the full continuation")
+                forms.restore(own_guess)
+                forms.load_path = own_path
+        if result is None or not result.converged:
+            walk = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
+                                initial_state_is_limit=exact_guess,
+                                checkpoint_decades=checkpoint)
+            result = walk if result is None else result.then(walk)
         one_solve = linear_solve_time(solver) if result.converged else math.nan
+        solution = WarmStart.of(case, forms, solver) if result.converged else None
     finally:
         solver.close()
     base = {"newton_iterations": result.total_iterations, "dofs": forms.dofs,
-            "ranks": comm.size, "newton": newton_summary(result)}
+            "ranks": comm.size, "newton": newton_summary(result), "warm_start": warm}
     if result.converged:
         base["linear_solve_time_s"] = one_solve
         base["cost_in_linear_solves"] = result.wall_time_s / one_solve
@@ -223,13 +323,13 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     }
     if forms.multiplier is not None:
         summary["end_normal_stress"] = float(forms.multiplier.x.array[0])
-    if ref is not None and case.geometry.kind == "chute" and case.geometry.fully_developed:
+    if exact_guess:
         summary["chute_vs_1d"] = _chute_check(case, ref, forms, comm)
     _write_results(case, forms, folder, comm)
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")
     folder.publish(summary if comm.rank == 0 else {})
-    return summary
+    return summary, solution
 
 
 def _write_results(case: Case, forms: GranularForms, folder: OutputFolder, comm: MPI.Comm) -> None:
