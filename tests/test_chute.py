@@ -85,12 +85,13 @@ def test_fully_developed_matches_1d(runs, name):
     x, speed = profile["x"], -profile["u_y"]
     exact = ref.velocity(x)
     assert l2(speed - exact, x) / l2(exact, x) <= (1e-3 if stuck else 1e-4)
-    # pressure: the section mean and the ends' normal stress to 1e-4; pointwise the P1
-    # pressure oscillates next to the yield line (the velocity's kink), measured <= 3e-4
+    # pressure pointwise, the section mean and the ends' normal stress to 1e-4 (pointwise
+    # measured <= 4.5e-6 with the default pressure stabilisation gamma_p = 10; without it
+    # the P1 pressure oscillates next to the yield line: 1.5e-5 ... 2.7e-3 measured)
     section_mean = np.trapezoid(profile["pressure"], x) / (x[-1] - x[0])
     assert section_mean == pytest.approx(ref.pressure, rel=1e-4)
     assert summary["end_normal_stress"] == pytest.approx(ref.pressure, rel=1e-4)
-    assert np.max(np.abs(profile["pressure"] - ref.pressure)) <= 1e-3 * ref.pressure
+    assert np.max(np.abs(profile["pressure"] - ref.pressure)) <= 1e-4 * ref.pressure
     assert np.max(np.abs(profile["u_x"])) <= 1e-6 * exact.max()
     if stuck:
         assert speed[-1] <= 1e-3 * exact.max()
