@@ -419,14 +419,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=Path, default=ROOT / "results" / "silo_study")
     parser.add_argument("--docs", type=Path, default=ROOT / "docs" / "silo")
     parser.add_argument("--only", default=",".join(STUDIES),
-                        help="series to (re)run, comma separated; the others are re-analysed")
+                        help="series to (re)run, comma separated ('' for none); the others are "
+                        "re-analysed from their run folders if they have one")
     args = parser.parse_args(argv)
-    rerun = set(args.only.split(","))
+    rerun = set(filter(None, args.only.split(",")))
     if unknown := rerun - set(STUDIES):
         parser.error(f"--only: unknown series {sorted(unknown)}")
     args.docs.mkdir(parents=True, exist_ok=True)
     load = Path("/proc/loadavg").read_text().split()[0] if Path("/proc/loadavg").exists() else "?"
-    results = {name: study(args.runs, args.docs, name in rerun) for name, study in STUDIES.items()}
+    results = {name: study(args.runs, args.docs, name in rerun) for name, study in STUDIES.items()
+               if name in rerun or (args.runs / name / SWEEP_CSV).is_file()}
+    if set(results) != set(STUDIES):
+        print(f"not run yet: {sorted(set(STUDIES) - set(results))}; no README written")
+        return 0
     (args.docs / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (args.docs / "README.md").write_text(readme(results, load))
     return 0
