@@ -107,27 +107,28 @@ def test_orifice_is_traction_free(runs):
 
 
 def test_sweep_on_two_ranks(runs, tmp_path):
-    """`mpirun -n 2 granflow sweep --set geometry.orifice_width=0.015,0.02`: one CSV row per
-    run, the second started from the first's solution (on another mesh), and the rates of
-    the serial runs, which each started from their own guess."""
-    case = runs[0.015][0]
+    """`mpirun -n 2 granflow sweep --set top.surcharge=50,100` on the D = 20 d silo: one CSV
+    row per run; the first (from the case's own guess) gives the serial run's rate, the
+    second starts from the first's solution; the discharge barely feels the doubled
+    surcharge (Beverloo: the rate does not depend on the load above the orifice)."""
+    case = runs[0.020][0]
     case_file = tmp_path / "silo.yaml"
     case_file.write_text(json.dumps(case.model_dump(mode="json")))
     mpirun = Path(sys.executable).parent / "mpirun"
     result = subprocess.run([str(mpirun), "-n", "2", sys.executable, "-m", "solver.cli", "sweep",
-                             str(case_file), "--set", "geometry.orifice_width=0.015,0.02",
+                             str(case_file), "--set", "top.surcharge=50,100",
                              "--out", str(tmp_path / "sweep")],
                             capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert result.returncode == 0, result.stderr[-3000:]
     with (tmp_path / "sweep" / "sweep.csv").open() as stream:
         rows = list(csv.DictReader(stream))
-    assert [float(r["geometry.orifice_width"]) for r in rows] == [0.015, 0.020]
+    print([(r["top.surcharge"], r["mass_flow_rate"], r["newton_iterations"],
+            r.get("warm_start.converged")) for r in rows])
+    assert [float(r["top.surcharge"]) for r in rows] == [50.0, 100.0]
     assert all(r["status"] == "converged" and r["ranks"] == "2" for r in rows)
+    assert all(float(r["mass_balance_relative_error"]) <= 1e-8 for r in rows)
+    serial = runs[0.020][1]
+    assert float(rows[0]["mass_flow_rate"]) == pytest.approx(serial["mass_flow_rate"], rel=1e-8)
     assert rows[1]["warm_start.converged"] == "True"
-    for row in rows:
-        serial = runs[float(row["geometry.orifice_width"])][1]
-        print(f"D = {row['geometry.orifice_width']}: {row['mass_flow_rate']} on 2 ranks "
-              f"({row['newton_iterations']} its), {serial['mass_flow_rate']} serial "
-              f"({serial['newton_iterations']} its)")
-        assert float(row["mass_flow_rate"]) == pytest.approx(serial["mass_flow_rate"], rel=1e-6)
-        assert float(row["mass_balance_relative_error"]) <= 1e-8
+    assert int(rows[1]["newton_iterations"]) < int(rows[0]["newton_iterations"])
+    assert float(rows[1]["mass_flow_rate"]) == pytest.approx(serial["mass_flow_rate"], rel=0.02)
