@@ -109,8 +109,10 @@ def test_orifice_is_traction_free(runs):
 def test_sweep_on_two_ranks(runs, tmp_path):
     """`mpirun -n 2 granflow sweep --set top.surcharge=50,100` on the D = 20 d silo: one CSV
     row per run; the first (from the case's own guess) gives the serial run's rate, the
-    second starts from the first's solution; the discharge barely feels the doubled
-    surcharge (Beverloo: the rate does not depend on the load above the orifice)."""
+    second starts from the first's solution (44 Newton iterations against 183 cold,
+    measured); the discharge does not feel the doubled surcharge (Beverloo: the rate does
+    not depend on the load above the orifice; 15.8835 -> 15.8811 kg/(m s) measured).
+    ~55 s at load average 4 (two runs on two ranks)."""
     case = runs[0.020][0]
     case_file = tmp_path / "silo.yaml"
     case_file.write_text(json.dumps(case.model_dump(mode="json")))
@@ -131,4 +133,4 @@ def test_sweep_on_two_ranks(runs, tmp_path):
     assert float(rows[0]["mass_flow_rate"]) == pytest.approx(serial["mass_flow_rate"], rel=1e-8)
     assert rows[1]["warm_start.converged"] == "True"
     assert int(rows[1]["newton_iterations"]) < int(rows[0]["newton_iterations"])
-    assert float(rows[1]["mass_flow_rate"]) == pytest.approx(serial["mass_flow_rate"], rel=0.02)
+    assert float(rows[1]["mass_flow_rate"]) == pytest.approx(serial["mass_flow_rate"], rel=2e-3)
