@@ -8,15 +8,23 @@ import numpy as np
 from mpi4py import MPI
 
 from solver.case import Case
+from solver.rheology import RheologyError
 from solver.forms import GranularForms, LoadPath
-from solver.reference import ChuteReference
-from solver.runs import chute_reference
+from solver.reference import ChuteReference, RegularisedChute, regularised_chute
 from solver.scenes import Scene, janssen_length, janssen_pressure
 
 
-def initial_guess(case: Case, scene: Scene, forms: GranularForms) -> ChuteReference | None:
-    """Chutes: the exact 1D solution; silos and hoppers: material at rest under Janssen's
-    pressure. Returns the 1D reference if any.
+def initial_guess(case: Case, scene: Scene, forms: GranularForms,
+                  ref: ChuteReference | None = None) -> bool:
+    """Set the unknowns to what the case knows of its solution; True if that guess is
+    accurate (close to the solution at the final regularisation, where Newton is tried
+    first: ``solver.simulate``).
+
+    A fully developed chute starts from the regularised 1D solution at the final eps
+    (``regularised_chute``; accurate), or from the exact (eps = 0) 1D ``reference`` if
+    the regularised one cannot be built (``ref``: the chute's exact 1D solution,
+    ``solver.runs.chute_reference``). A developing chute starts from the exact 1D
+    solution; silos and hoppers from material at rest under Janssen's pressure.
 
     Where the case itself is hard to start from, the guess solves an easier problem and
     sets ``forms.load_path`` to walk back to the case (``solver.newton``): a developing
@@ -27,26 +35,27 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms) -> ChuteRefere
     rho_g = case.material.grain_density * case.gravity_magnitude
     phi_max = case.material.rheology.phi_max
     tan_wall = case.walls.tan_delta or case.material.rheology.build().G_jammed
-    ref = None
     if g.kind == "chute":
-        ref = chute_reference(case)
         b = ref.half_width
+        profile = regularised_guess(case, forms, ref) if g.fully_developed else None
+        speed = (profile or ref).velocity
         forms.velocity.interpolate(lambda x: np.vstack(
-            [np.zeros_like(x[0]), -ref.velocity(np.minimum(np.abs(x[0]), b))]))
+            [np.zeros_like(x[0]), -speed(np.minimum(np.abs(x[0]), b))]))
         path = None if g.fully_developed else developing_chute_load_path(case, forms, ref)
+        p_1d = ref.pressure if profile is None else profile.pressure
         if g.fully_developed or path is not None:
-            pressure = lambda x: np.full_like(x[0], ref.pressure)  # noqa: E731
+            pressure = lambda x: np.full_like(x[0], p_1d)  # noqa: E731
         else:
             length = janssen_length(b, tan_wall)
             pressure = lambda x: janssen_pressure(  # noqa: E731
                 g.length - x[1], ref.pressure, case.top.surcharge, length)
         forms.pressure.interpolate(pressure)
         if forms.multiplier is not None:
-            end = ref.pressure if g.fully_developed or path is not None \
+            end = p_1d if g.fully_developed or path is not None \
                 else float(pressure(np.zeros((2, 1)))[0])
             forms.multiplier.x.array[:] = end
         forms.load_path = path
-        return ref
+        return profile is not None
     height = g.height if g.kind in ("silo", "hopper") else float(
         scene.domain.mesh.comm.allreduce(scene.domain.mesh.geometry.x[:, 1].max(), op=MPI.MAX))
     half = 0.5 * g.width if g.kind in ("silo", "hopper") else height
@@ -57,7 +66,24 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms) -> ChuteRefere
                                                           case.top.surcharge, length))
     floor = float(janssen_pressure(np.array([height]), saturated, case.top.surcharge, length)[0])
     forms.load_path = orifice_load_path(case, forms, floor)
-    return ref
+    return False
+
+
+def regularised_guess(case: Case, forms: GranularForms, reference: ChuteReference
+                      ) -> RegularisedChute | None:
+    """The fully developed chute's regularised 1D solution at the case's final eps, eps_u
+    and pressure floor, scaled to SI as ``solver.forms`` does (eps_hat sqrt(g/d),
+    eps_u_hat sqrt(g d), p_floor_hat rho_p g d); None if it cannot be built."""
+    d, g = case.material.grain_diameter, case.gravity_magnitude
+    r = case.solver.regularization
+    try:
+        return regularised_chute(
+            reference, eps=r.shear_rate_eps * math.sqrt(g / d),
+            eps_u=r.slip_eps * math.sqrt(g * d),
+            pressure_floor=r.pressure_floor * case.material.grain_density * g * d,
+            inertial_number_cap=float(forms.constants["inertial_number_cap"].value))
+    except (RheologyError, ValueError):
+        return None
 
 
 def orifice_load_path(case: Case, forms: GranularForms, floor_pressure: float

@@ -304,25 +304,32 @@ class ContinuationSolver:
 
     def solve(self, on_iteration: Callable[[IterationEvent], None] | None = None,
               on_stage: Callable[[StageRecord], None] | None = None,
-              initial_state_is_limit: bool = False) -> SolveResult:
+              initial_state_is_limit: bool = False, schedule: Continuation | None = None,
+              previous: SolveResult | None = None) -> SolveResult:
         """Walk the continuation schedule from the current state of the unknowns.
 
         initial_state_is_limit: the current state solves the unregularised (eps = 0)
         problem, e.g. an interpolated exact 1D solution; it then anchors the secant
         predictor of the first continuation step.
+        schedule: instead of the solver's own (e.g. a single stage at the final eps).
+        previous: an earlier attempt of the same solve (e.g. that single stage, failed):
+        its stages, counts and time are carried into the result, the time limit included.
         """
         self._on_iteration = on_iteration
-        schedule = self.continuation
+        schedule = schedule or self.continuation
         start = time.perf_counter()
-        self._deadline, self._timed_out = start + schedule.time_limit_s, False
-        jacobians_before = self.jacobian_assemblies
-        stages: list[StageRecord] = []
+        spent = previous.wall_time_s if previous is not None else 0.0
+        self._deadline, self._timed_out = start + schedule.time_limit_s - spent, False
+        jacobians_before = self.jacobian_assemblies - (
+            previous.jacobian_assemblies if previous is not None else 0)
+        stages: list[StageRecord] = list(previous.stages) if previous is not None else []
         load_path = self.forms.load_path
         walks = [schedule]
         if load_path is not None:
             load_path.set(0.0)
             walks = self._split_for_load(schedule, load_path)
-        counts = [0, 0]
+        counts = [previous.linear_solves, previous.residual_evaluations] \
+            if previous is not None else [0, 0]
         target_reached, message, last_failure = self._walk_eps(
             walks[0], stages, on_stage, initial_state_is_limit, counts)
         if target_reached and load_path is not None:
@@ -342,7 +349,7 @@ class ContinuationSolver:
             stages=stages, total_iterations=sum(s.iterations for s in stages),
             jacobian_assemblies=self.jacobian_assemblies - jacobians_before,
             linear_solves=linear_solves, residual_evaluations=residual_evaluations,
-            wall_time_s=time.perf_counter() - start, failure_reason=last_failure,
+            wall_time_s=time.perf_counter() - start + spent, failure_reason=last_failure,
             message=message)
 
     def _walk_eps(self, schedule: Continuation, stages: list[StageRecord],

@@ -30,11 +30,14 @@ velocity (velprof).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 from numpy.polynomial import Chebyshev
+from scipy.integrate import cumulative_simpson
+from scipy.interpolate import CubicHermiteSpline
 from scipy.optimize import brentq
 
 from solver.rheology import Rheology, RheologyError
@@ -305,3 +308,149 @@ def quasistatic_chute(rheology: Rheology, half_width: float, tan_delta: float) -
     if tan_delta >= rheology.mu_2:
         raise ValueError("the closed form needs tan(delta) < mu_2")
     return QuasistaticChute(rheology.mu_s, rheology.mu_2, rheology.I0, half_width, tan_delta)
+
+
+@dataclass(frozen=True)
+class RegularisedChute:
+    """Fully developed chute of the regularised model that the 2D forms solve.
+
+    ``solver.forms`` replaces |gamma_dot| by |gamma_dot|_eps = sqrt(u'^2 + eps^2), p by
+    its smooth floor p_+, caps the inertial number (I_max) and regularises the slip
+    direction with eps_u. In the fully developed chute (u' = du/dy, y from the
+    centreline) the momentum balance (chute2) still gives the shear stress from the
+    weight above, tau(y) = rho_p g int_0^y phi, and (eta2), (EoS) with these
+    regularisations make it, pointwise,
+
+        tau = p_+ G(phi) |u'| / sqrt(u'^2 + eps^2),   phi = F^-1(cap(I)),
+        I = d sqrt(u'^2 + eps^2) sqrt(rho_p / p_+),
+
+    monotone in |u'|: solved for |u'| by bisection. The jammed core then creeps,
+    |u'| ~ eps r / sqrt(1 - r^2) with r = tau / (p_+ G). The Coulomb wall (culomb) reads
+    tau(b) = tan(delta) p_+ u_slip / sqrt(u_slip^2 + eps_u^2); a no-slip wall u_slip = 0.
+    With u_slip (or p for a no-slip wall) given, phi(y) is the fixed point of
+    phi -> tau -> u' -> phi (a contraction, G' large); the flow rate (tomare) fixes
+    u_slip (or p) by a root search. As eps, eps_u -> 0 this is ``exact_chute``; at
+    finite eps it is the limit of the 2D finite-element solution as the mesh is refined,
+    and so the initial guess that lets Newton start at the final eps.
+
+    Profiles are tabulated on ``distance`` (cosine-clustered on the jammed core and on
+    the band, the limit yield line a node) and interpolated by cubic Hermite splines.
+    """
+
+    distance: np.ndarray          # y in [0, b]
+    speed: np.ndarray             # downward speed u(y) > 0
+    shear_rate: np.ndarray        # |du/dy|
+    solid_fraction_nodes: np.ndarray
+    pressure: float               # p (= the ends' normal stress), not its floor p_+
+    slip_velocity: float
+
+    def velocity(self, y: np.ndarray) -> np.ndarray:
+        """Downward speed at distances |y| <= b from the centreline."""
+        return CubicHermiteSpline(self.distance, self.speed, -self.shear_rate)(np.abs(y))
+
+    def solid_fraction(self, y: np.ndarray) -> np.ndarray:
+        return np.interp(np.abs(y), self.distance, self.solid_fraction_nodes)
+
+
+def _clustered(a: float, b: float, points: int) -> np.ndarray:
+    """Cosine-clustered points on [a, b], ends included."""
+    return a + (b - a) * 0.5 * (1 - np.cos(np.linspace(0.0, np.pi, points)))
+
+
+def regularised_chute(ref: ChuteReference, *, eps: float, eps_u: float, pressure_floor: float,
+                      inertial_number_cap: float, points: int = 2001,
+                      tolerance: float = 1e-13) -> RegularisedChute:
+    """The regularised 1D chute of the same case as ``ref`` (see ``RegularisedChute``).
+
+    eps [1/s], eps_u [m/s] and pressure_floor [Pa] in SI, as ``solver.forms`` builds
+    them; ``points`` nodes on each of the jammed core and the band. Raises RheologyError
+    if the capped rheology cannot carry the wall's stress.
+    """
+    rh, d, rho_p, g = ref.rheology, ref.grain_diameter, ref.grain_density, ref.gravity
+    b, y_s = ref.half_width, ref.yield_distance
+    segments = [(a, c) for a, c in ((0.0, y_s), (y_s, b)) if c - a > 1e-12 * b]
+    y = np.unique(np.concatenate([_clustered(a, c, points) for a, c in segments]))
+
+    def cumulative(f: np.ndarray) -> np.ndarray:
+        """int_0^y f, by Simpson on each segment (trapezoid on its first interval)."""
+        return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(y))]) \
+            if len(y) < 3 else cumulative_simpson(f, x=y, initial=0.0)
+
+    def cap(inertial_number: np.ndarray) -> np.ndarray:
+        return inertial_number / (1 + (inertial_number / inertial_number_cap) ** 8) ** 0.125
+
+    def phi_of(rate: np.ndarray, p_plus: float) -> np.ndarray:
+        return rh.F_inverse(cap(d * np.sqrt(rate**2 + eps**2) * np.sqrt(rho_p / p_plus)))
+
+    def stress(rate: np.ndarray, p_plus: float) -> np.ndarray:
+        return p_plus * rh.G(phi_of(rate, p_plus)) * rate / np.sqrt(rate**2 + eps**2)
+
+    def shear_rate(tau: np.ndarray, p_plus: float) -> np.ndarray:
+        """|u'| with stress(|u'|) = tau (0 where tau = 0): z = ln |u'| interpolated in a
+        table of ln stress (monotone in z), then safeguarded Newton steps on
+        ln stress(e^z) = ln tau inside the table's bracket."""
+        top = math.log(inertial_number_cap * 1e3 / d * np.sqrt(p_plus / rho_p))
+        table_z = np.linspace(math.log(eps) - 60.0, top, 800)
+        table = np.log(stress(np.exp(table_z), p_plus))
+        if np.any(tau >= math.exp(table[-1])):
+            raise RheologyError("the capped rheology cannot carry the wall stress "
+                                f"{tau.max():.6g} Pa at p = {p_plus:.6g} Pa")
+        positive = tau > 0
+        target = np.log(tau[positive])
+        cell = np.clip(np.searchsorted(table, target), 1, len(table) - 1)
+        lo, hi = table_z[cell - 1], table_z[cell]
+        z = np.interp(target, table, table_z)
+        step = 1e-7
+        for _ in range(60):
+            f = np.log(stress(np.exp(z), p_plus)) - target
+            if np.max(np.abs(f)) < 1e-13:
+                break
+            slope = (np.log(stress(np.exp(z + step), p_plus))
+                     - np.log(stress(np.exp(z - step), p_plus))) / (2 * step)
+            lo, hi = np.where(f < 0, z, lo), np.where(f < 0, hi, z)
+            newton = z - f / np.maximum(slope, 1e-12)
+            near = (newton > lo - 1e-3 * (hi - lo)) & (newton < hi + 1e-3 * (hi - lo))
+            z = np.where(near, np.clip(newton, lo, hi), 0.5 * (lo + hi))
+        rate = np.zeros_like(tau)
+        rate[positive] = np.exp(z)
+        return rate
+
+    def profile(slip: float, p_plus: float | None) -> tuple[np.ndarray, np.ndarray, float]:
+        """(phi, |u'|, p_+) at a given slip velocity (Coulomb) or p_+ (no-slip)."""
+        phi = last["phi"] if "phi" in last else ref.solid_fraction(y)
+        for _ in range(200):
+            tau = rho_p * g * cumulative(phi)
+            if ref.tan_delta is not None:
+                p_plus = tau[-1] * math.sqrt(slip**2 + eps_u**2) / (ref.tan_delta * slip)
+            rate = shear_rate(tau, p_plus)
+            new = phi_of(rate, p_plus)
+            change = float(np.max(np.abs(new - phi)))
+            phi = new
+            if change < tolerance:
+                last.update(phi=phi)
+                return phi, rate, p_plus
+        raise RheologyError("regularised chute: no fixed point of phi -> tau -> u' -> phi")
+
+    def speed(slip: float, rate: np.ndarray) -> np.ndarray:
+        tail = cumulative(rate)
+        return slip + tail[-1] - tail
+
+    def flow_rate_excess(slip: float, p_plus: float | None) -> float:
+        phi, rate, _ = profile(slip, p_plus)
+        return 2 * rho_p * float(cumulative(phi * speed(slip, rate))[-1]) - ref.mass_flow_rate
+
+    last: dict[str, np.ndarray] = {}      # warm start of the fixed point: the last profile
+    p_ref = ref.pressure
+    if ref.tan_delta is not None:
+        # u_slip spans eps_u-sized creep (stuck branch) to the exact slip: search log u_slip
+        bracket = (math.log(eps_u) - 30.0, math.log(max(ref.slip_velocity, 1e3 * eps_u)) + 2.0)
+        root = brentq(lambda z: flow_rate_excess(math.exp(z), None), *bracket,
+                      xtol=1e-14, rtol=1e-14)
+        slip, fixed_p = math.exp(root), None
+    else:
+        root = brentq(lambda z: flow_rate_excess(0.0, p_ref * math.exp(z)), -2.0, 2.0,
+                      xtol=1e-14, rtol=1e-14)
+        slip, fixed_p = 0.0, p_ref * math.exp(root)
+    phi, rate, p_plus = profile(slip, fixed_p)
+    pressure = p_plus - pressure_floor**2 / (4 * p_plus)      # inverse of the smooth floor
+    return RegularisedChute(y, speed(slip, rate), rate, phi, pressure, slip)

@@ -9,6 +9,7 @@ assembly, sampling and VTK output.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -72,6 +73,14 @@ def continuation(case: Case) -> Continuation:
                         first_step=c.step_decades, max_step=c.step_decades,
                         min_step=c.min_step_decades, max_stages=c.max_stages,
                         predictor=c.predictor, time_limit_s=case.solver.time_limit_s)
+
+
+def final_only(case: Case) -> Continuation:
+    """A one-stage schedule at the final regularisation (no back-off): for a guess that is
+    already close to the solution there."""
+    end = continuation(case)
+    e, u = end.eps_hat[1], end.eps_u_hat[1]
+    return dataclasses.replace(end, eps_hat=(e, e), eps_u_hat=(u, u), max_backoff=0.0)
 
 
 def mass_flows(forms: GranularForms, scene: Scene) -> tuple[float, float]:
@@ -156,7 +165,7 @@ def _write_log(path: Path, events: list[IterationEvent]) -> None:
 
 def newton_summary(result: SolveResult) -> dict[str, Any]:
     return {"stages": [{"stage": s.stage, "eps_hat": s.eps_hat, "eps_u_hat": s.eps_u_hat,
-                        "converged": s.converged, "iterations": s.iterations,
+                        "load": s.load, "converged": s.converged, "iterations": s.iterations,
                         "reason": s.reason_text} for s in result.stages],
             "iterations_per_stage": result.iterations_per_stage,
             "jacobian_assemblies": result.jacobian_assemblies,
@@ -178,8 +187,8 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     say(f"mesh: {scene.domain.num_cells()} cells; boundaries {sorted(scene.boundary_conditions)}")
     forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
                           scene.flow_rate, form_options(case))
-    ref = initial_guess(case, scene, forms)
-    exact_guess = ref is not None and case.geometry.kind == "chute" and case.geometry.fully_developed
+    accurate = initial_guess(case, scene, forms, chute)
+    exact_guess = chute is not None and case.geometry.fully_developed
     events: list[IterationEvent] = []
 
     def on_iteration(event: IterationEvent) -> None:
@@ -190,8 +199,18 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     say(f"dofs: {forms.dofs} on {comm.size} rank(s)")
     solver = ContinuationSolver(forms, newton_options(case), continuation(case))
     try:
-        result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
-                              initial_state_is_limit=exact_guess)
+        result = None
+        if accurate:        # Newton at the final eps first; on failure the continuation
+            guess = forms.state()
+            result = solver.solve(on_iteration, progress.on_stage, schedule=final_only(case))
+            if not result.converged:
+                say(f"direct solve at the final eps failed ({result.message}): continuation")
+                forms.restore(guess)
+                forms.set_regularization(*solver.continuation.point(0.0))
+        if result is None or not result.converged:
+            result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
+                                  initial_state_is_limit=exact_guess and not accurate,
+                                  previous=result)
         one_solve = linear_solve_time(solver) if result.converged else math.nan
     finally:
         solver.close()
@@ -223,8 +242,8 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     }
     if forms.multiplier is not None:
         summary["end_normal_stress"] = float(forms.multiplier.x.array[0])
-    if ref is not None and case.geometry.kind == "chute" and case.geometry.fully_developed:
-        summary["chute_vs_1d"] = _chute_check(case, ref, forms, comm)
+    if exact_guess:
+        summary["chute_vs_1d"] = _chute_check(case, chute, forms, comm)
     _write_results(case, forms, folder, comm)
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")

@@ -9,19 +9,22 @@ import pytest
 from numpy.polynomial.legendre import leggauss
 
 from conftest import jop
-from solver.reference import exact_chute, quasistatic_chute, threshold_mass_flow_rate
+from solver.reference import (exact_chute, quasistatic_chute, regularised_chute,
+                              threshold_mass_flow_rate)
 
 CHUTE = {"grain_diameter": 1e-3, "grain_density": 2500.0, "gravity": 9.81, "half_width": 0.025}
 TAN25 = math.tan(math.radians(25.0))
 
 
-def mass_flow_by_quadrature(ref, nodes: int = 120) -> float:
-    """2 rho_p int_0^b phi u dy by Gauss-Legendre on the plug and on the band separately."""
+def mass_flow_by_quadrature(ref, nodes: int = 120, profile=None) -> float:
+    """2 rho_p int_0^b phi u dy by Gauss-Legendre on the plug and on the band separately
+    (of ``profile``, a regularised chute, if given)."""
     x, w = leggauss(nodes)
     total = 0.0
+    profile = profile or ref
     for a, b in ((0.0, ref.yield_distance), (ref.yield_distance, ref.half_width)):
         y = 0.5 * (b - a) * x + 0.5 * (a + b)
-        total += 0.5 * (b - a) * np.sum(w * ref.solid_fraction(y) * ref.velocity(y))
+        total += 0.5 * (b - a) * np.sum(w * profile.solid_fraction(y) * profile.velocity(y))
     return 2 * ref.grain_density * total
 
 
@@ -140,3 +143,41 @@ def test_sliding_plug_below_mu_s():
     ref = exact_chute(rheology, tan_delta=0.9 * rheology.mu_s, mass_flow_rate=20.0, **CHUTE)
     assert ref.band_width == 0.0
     np.testing.assert_allclose(ref.velocity(np.linspace(0, 0.025, 5)), 20.0 / (2 * 2500 * 0.6 * 0.025))
+
+
+def _regularised(ref, eps_hat: float):
+    """The regularised chute at eps_hat (eps_u_hat = 10 eps_hat, the defaults' ratio)."""
+    g, d = CHUTE["gravity"], CHUTE["grain_diameter"]
+    return regularised_chute(ref, eps=eps_hat * math.sqrt(g / d),
+                             eps_u=10 * eps_hat * math.sqrt(g * d),
+                             pressure_floor=1e-2 * CHUTE["grain_density"] * g * d,
+                             inertial_number_cap=1.5)
+
+
+@pytest.mark.parametrize("factor", [2.0, 0.5])       # slip and stuck branches
+def test_regularised_chute_tends_to_exact(factor):
+    """As eps -> 0 the regularised chute tends to the exact one, linearly in eps; its flow
+    rate (by independent Gauss quadrature) is the imposed one at every eps; the jammed
+    core creeps by u(0) - u(y_s) -> eps y_s (closed form of int eps r/sqrt(1 - r^2) with
+    r = y/y_s, the stress ratio in a core of uniform phi)."""
+    rheology = jop()
+    threshold = threshold_mass_flow_rate(rheology, tan_delta=TAN25, **CHUTE)
+    ref = exact_chute(rheology, tan_delta=TAN25, mass_flow_rate=factor * threshold, **CHUTE)
+    y = np.linspace(0, 0.025, 2001)
+    u_scale = float(ref.velocity(0.0))
+    errors = []
+    for eps_hat in (1e-4, 1e-5, 1e-6):
+        reg = _regularised(ref, eps_hat)
+        errors.append(np.max(np.abs(reg.velocity(y) - ref.velocity(y))) / u_scale)
+        assert mass_flow_by_quadrature(ref, 200, reg) == pytest.approx(ref.mass_flow_rate, rel=1e-8)
+        assert reg.pressure == pytest.approx(ref.pressure, rel=10 * eps_hat)
+        eps = eps_hat * math.sqrt(CHUTE["gravity"] / CHUTE["grain_diameter"])
+        creep = reg.velocity(0.0) - reg.velocity(ref.yield_distance)
+        assert creep == pytest.approx(eps * ref.yield_distance, rel=0.05)
+        if ref.branch == "stuck":       # the wall creeps at ~eps_u instead of sticking
+            assert 0 < reg.slip_velocity < 10 * (10 * eps_hat * math.sqrt(9.81e-3))
+        else:
+            assert reg.slip_velocity == pytest.approx(ref.slip_velocity, rel=10 * eps_hat)
+    assert errors[-1] < 1e-4
+    for coarse, fine in zip(errors, errors[1:]):
+        assert 7 < coarse / fine < 13                 # first order in eps
