@@ -114,6 +114,7 @@ class Continuation:
     max_stages: int = 40
     time_limit_s: float = math.inf   # wall time of the whole walk; checked every iteration
     predictor: bool = True           # secant predictor, linear in eps (see ContinuationSolver)
+    max_iterations: int | None = None   # Newton iterations per stage (None: NewtonOptions')
 
     @property
     def decades(self) -> float:
@@ -222,6 +223,7 @@ class ContinuationSolver:
         self._first_norm = self._last_norm = 0.0
         self._final = True
         self._deadline, self._timed_out = math.inf, False
+        self._max_iterations = self.newton.max_iterations
         self.problem.solver.setConvergenceTest(self._converged)
         self._on_iteration: Callable[[IterationEvent], None] | None = None
         self._current: tuple[int, float, float] = (0, *forms.regularization)
@@ -276,7 +278,7 @@ class ContinuationSolver:
                 update <= tolerance
                 or (stalled and update <= options.floor_tolerance)):
             return PETSc.SNES.ConvergedReason.CONVERGED_SNORM_RELATIVE
-        if iteration >= options.max_iterations:
+        if iteration >= self._max_iterations:
             return PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT
         return PETSc.SNES.ConvergedReason.ITERATING
 
@@ -320,6 +322,8 @@ class ContinuationSolver:
         start = time.perf_counter()
         spent = previous.wall_time_s if previous is not None else 0.0
         self._deadline, self._timed_out = start + schedule.time_limit_s - spent, False
+        self._max_iterations = min(schedule.max_iterations or self.newton.max_iterations,
+                                   self.newton.max_iterations)
         jacobians_before = self.jacobian_assemblies - (
             previous.jacobian_assemblies if previous is not None else 0)
         stages: list[StageRecord] = list(previous.stages) if previous is not None else []

@@ -358,7 +358,7 @@ def _clustered(a: float, b: float, points: int) -> np.ndarray:
 
 
 def regularised_chute(ref: ChuteReference, *, eps: float, eps_u: float, pressure_floor: float,
-                      inertial_number_cap: float, points: int = 2001,
+                      inertial_number_cap: float, points: int = 801,
                       tolerance: float = 1e-13) -> RegularisedChute:
     """The regularised 1D chute of the same case as ``ref`` (see ``RegularisedChute``).
 

@@ -75,12 +75,15 @@ def continuation(case: Case) -> Continuation:
                         predictor=c.predictor, time_limit_s=case.solver.time_limit_s)
 
 
-def final_only(case: Case) -> Continuation:
-    """A one-stage schedule at the final regularisation (no back-off): for a guess that is
-    already close to the solution there."""
+def final_only(case: Case, max_iterations: int = 10) -> Continuation:
+    """A one-stage schedule at the final regularisation (no back-off) for a guess that is
+    already close to the solution there: Newton then needs ~5 iterations (the regularised
+    1D chute); more than ``max_iterations`` and the guess is not that close, and the
+    continuation is cheaper than carrying on."""
     end = continuation(case)
     e, u = end.eps_hat[1], end.eps_u_hat[1]
-    return dataclasses.replace(end, eps_hat=(e, e), eps_u_hat=(u, u), max_backoff=0.0)
+    return dataclasses.replace(end, eps_hat=(e, e), eps_u_hat=(u, u), max_backoff=0.0,
+                               max_iterations=max_iterations)
 
 
 def mass_flows(forms: GranularForms, scene: Scene) -> tuple[float, float]:
@@ -187,7 +190,9 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     say(f"mesh: {scene.domain.num_cells()} cells; boundaries {sorted(scene.boundary_conditions)}")
     forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
                           scene.flow_rate, form_options(case))
+    guess_start = time.perf_counter()
     accurate = initial_guess(case, scene, forms, chute)
+    guess_time = time.perf_counter() - guess_start
     exact_guess = chute is not None and case.geometry.fully_developed
     events: list[IterationEvent] = []
 
@@ -200,22 +205,21 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     solver = ContinuationSolver(forms, newton_options(case), continuation(case))
     try:
         result = None
-        if accurate:        # Newton at the final eps first; on failure the continuation
-            guess = forms.state()
+        if accurate:        # Newton at the final eps first; on failure (the guess is
+            # restored) the continuation
             result = solver.solve(on_iteration, progress.on_stage, schedule=final_only(case))
             if not result.converged:
                 say(f"direct solve at the final eps failed ({result.message}): continuation")
-                forms.restore(guess)
-                forms.set_regularization(*solver.continuation.point(0.0))
         if result is None or not result.converged:
             result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
-                                  initial_state_is_limit=exact_guess and not accurate,
+                                  initial_state_is_limit=exact_guess,
                                   previous=result)
         one_solve = linear_solve_time(solver) if result.converged else math.nan
     finally:
         solver.close()
     base = {"newton_iterations": result.total_iterations, "dofs": forms.dofs,
-            "ranks": comm.size, "newton": newton_summary(result)}
+            "ranks": comm.size, "initial_guess_time_s": guess_time,
+            "newton": newton_summary(result)}
     if result.converged:
         base["linear_solve_time_s"] = one_solve
         base["cost_in_linear_solves"] = result.wall_time_s / one_solve

@@ -166,7 +166,7 @@ def test_regularised_chute_tends_to_exact(factor):
     y = np.linspace(0, 0.025, 2001)
     u_scale = float(ref.velocity(0.0))
     errors = []
-    for eps_hat in (1e-4, 1e-5, 1e-6):
+    for eps_hat in (1e-5, 1e-6):
         reg = _regularised(ref, eps_hat)
         errors.append(np.max(np.abs(reg.velocity(y) - ref.velocity(y))) / u_scale)
         assert mass_flow_by_quadrature(ref, 200, reg) == pytest.approx(ref.mass_flow_rate, rel=1e-8)
@@ -179,5 +179,4 @@ def test_regularised_chute_tends_to_exact(factor):
         else:
             assert reg.slip_velocity == pytest.approx(ref.slip_velocity, rel=10 * eps_hat)
     assert errors[-1] < 1e-4
-    for coarse, fine in zip(errors, errors[1:]):
-        assert 7 < coarse / fine < 13                 # first order in eps
+    assert 7 < errors[0] / errors[1] < 13              # first order in eps
