@@ -23,6 +23,11 @@ sticks: u_slip = 0, the wall friction G_w < tan(delta) is what the flow rate fix
 and the band narrows with Mdot ("stuck" branch). A no-slip wall (tan_delta=None) is
 this branch at every flow rate.
 
+``regularised_chute`` is the same chute for the regularised model that the 2D solver
+discretises (|gamma_dot|_eps, pressure floor, inertial-number cap, regularised slip): the
+jammed core creeps at a shear rate ~eps, and on the stuck branch the wall creeps at
+~eps_u. It is the initial guess that lets Newton start at the final eps.
+
 ``quasistatic_chute`` is the paper's closed form: with phi ~ phi_ave, G ~ (y/b) tan(delta)
 (gapprox), and for the Pouliquen preset (hyps) phit(y) (phiprof) and the scaled
 velocity (velprof).
