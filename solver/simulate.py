@@ -205,11 +205,12 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     solver = ContinuationSolver(forms, newton_options(case), continuation(case))
     try:
         result = None
-        if accurate:        # Newton at the final eps first; on failure (the guess is
-            # restored) the continuation
+        if accurate:        # Newton at the final eps first; on failure the continuation
+            guess = forms.state()
             result = solver.solve(on_iteration, progress.on_stage, schedule=final_only(case))
             if not result.converged:
                 say(f"direct solve at the final eps failed ({result.message}): continuation")
+                forms.restore(guess)
         if result is None or not result.converged:
             result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
                                   initial_state_is_limit=exact_guess,
