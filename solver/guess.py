@@ -21,10 +21,10 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms,
     first: ``solver.simulate``).
 
     A fully developed chute starts from the regularised 1D solution at the final eps
-    (``regularised_chute``; accurate), or from the exact (eps = 0) 1D ``reference`` if
-    the regularised one cannot be built (``ref``: the chute's exact 1D solution,
-    ``solver.runs.chute_reference``). A developing chute starts from the exact 1D
-    solution; silos and hoppers from material at rest under Janssen's pressure.
+    (``regularised_chute``; accurate), or from the exact (eps = 0) 1D solution ``ref``
+    (``solver.runs.chute_reference``) if the regularised one cannot be built. A
+    developing chute starts from the exact 1D solution; silos and hoppers from material
+    at rest under Janssen's pressure.
 
     Where the case itself is hard to start from, the guess solves an easier problem and
     sets ``forms.load_path`` to walk back to the case (``solver.newton``): a developing

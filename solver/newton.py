@@ -298,6 +298,11 @@ class ContinuationSolver:
             return PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT
         return PETSc.SNES.ConvergedReason.ITERATING
 
+    @property
+    def timed_out(self) -> bool:
+        """The last ``solve`` stopped at its time limit (no fall-back should follow)."""
+        return self._timed_out
+
     def _monitor(self, snes: PETSc.SNES, iteration: int, residual_norm: float) -> None:
         if self._on_iteration is not None:
             stage, eps_hat, eps_u_hat = self._current

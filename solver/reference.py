@@ -453,7 +453,9 @@ def regularised_chute(ref: ChuteReference, *, eps: float, eps_u: float, pressure
                       xtol=1e-14, rtol=1e-14)
         slip, fixed_p = math.exp(root), None
     else:
-        root = brentq(lambda z: flow_rate_excess(0.0, p_ref * math.exp(z)), -2.0, 2.0,
+        # p within 1 % of the exact one (regularisation shifts it by O(eps)); much lower
+        # and the wall stress rho_p g int phi exceeds what the capped rheology carries
+        root = brentq(lambda z: flow_rate_excess(0.0, p_ref * math.exp(z)), -1e-2, 1e-2,
                       xtol=1e-14, rtol=1e-14)
         slip, fixed_p = 0.0, p_ref * math.exp(root)
     phi, rate, p_plus = profile(slip, fixed_p)

@@ -301,10 +301,10 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
             result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
                                   start_at=schedule.point(schedule.decades),
                                   max_iterations=DIRECT_MAX_ITERATIONS)
-            if not result.converged:
+            if not (result.converged or solver.timed_out):
                 say(f"Newton at the final eps failed ({result.message}): the continuation")
                 forms.restore(own_guess)
-        if result is None or not result.converged:
+        if result is None or not (result.converged or solver.timed_out):
             walk = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
                                 initial_state_is_limit=exact_guess,
                                 checkpoint_decades=checkpoint)

@@ -107,7 +107,7 @@ def test_chute_sweep_one_and_two_ranks(tmp_path):
             assert float(row["mass_flow_rate"]) == pytest.approx(rate, rel=1e-8)
             assert float(row["chute_vs_1d.velocity_l2_relative_error"]) < 1e-3
             assert json.loads((out / row["run"] / "summary.json").read_text())["status"] == "converged"
-        assert tables[ranks][1]["warm_start.skipped"] == "the exact 1D guess is better"
+        assert tables[ranks][1]["warm_start.skipped"] == "the 1D guess is better"
     for serial, parallel in zip(tables[1], tables[2], strict=True):
         for key in ("end_normal_stress", "chute_vs_1d.slip_velocity"):
             assert float(parallel[key]) == pytest.approx(float(serial[key]), rel=1e-8), key
