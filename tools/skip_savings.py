@@ -10,8 +10,8 @@ Runs cases/chute_fully_developed.yaml as it is and with one thing changed at a t
 * ``no_output``: output.vtk false and no profiles.
 
 Each variant runs ``--repeats`` times, interleaved, after one warm-up run (forms compiled);
-the CSV holds the medians and each variant's wall time over the default's, measured in
-the same session. Usage:
+the CSV holds the medians and each variant's run and Newton-solve times over the
+default's, measured in the same session. Usage:
 
     OMP_NUM_THREADS=1 python tools/skip_savings.py [--repeats 3] [--out docs/benchmarks]
 """
@@ -88,18 +88,20 @@ def main() -> None:
         return statistics.median(s[within][key] if within else s[key] for s in runs[name])
 
     reference_wall = median("default", "wall_time_s")
+    reference_solve = median("default", "solve_time_s", "newton")
     rows = []
     for name in VARIANTS:
-        wall = median(name, "wall_time_s")
+        wall, solve = median(name, "wall_time_s"), median(name, "solve_time_s", "newton")
         rows.append({
             "variant": name, "dofs": runs[name][0]["dofs"],
             "newton_iterations": runs[name][0]["newton_iterations"],
             "wall_time_s": round(wall, 3),
-            "solve_time_s": round(median(name, "solve_time_s", "newton"), 3),
+            "solve_time_s": round(solve, 3),
             "initial_guess_time_s": round(median(name, "initial_guess_time_s"), 3),
             "linear_solve_time_s": round(median(name, "linear_solve_time_s"), 4),
             "cost_in_linear_solves": round(median(name, "cost_in_linear_solves"), 2),
             "wall_time_ratio_to_default": round(wall / reference_wall, 3),
+            "solve_time_ratio_to_default": round(solve / reference_solve, 3),
             "repeats": args.repeats, "load_average_1min": round(load, 2)})
     args.out.mkdir(parents=True, exist_ok=True)
     with (args.out / "skip_savings.csv").open("w", newline="") as stream:
