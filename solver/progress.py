@@ -24,7 +24,7 @@ def terminal_progress(console: Console, enabled: bool = True) -> Iterator[Progre
 
         def on_stage(s: StageRecord) -> None:
             mark = "[green]ok[/green]" if s.converged else "[yellow]retry[/yellow]"
-            load = "" if s.load is None else f"  load t {s.load:.4f}"
+            load = "" if s.load is None else f"  load {s.load:.3g}"
             console.print(f"  stage {s.stage:2d}  eps_hat {s.eps_hat:.2e}  eps_u_hat "
                           f"{s.eps_u_hat:.2e}{load}  {s.iterations:2d} its  "
                           f"|F| {s.residual_norm:.2e}  "
