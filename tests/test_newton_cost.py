@@ -4,10 +4,10 @@ The chute starts from the regularised 1D solution at the final eps
 (``solver.reference.regularised_chute``) and Newton is tried there directly; the
 continuation in eps is the fallback. Measured on the default case (9539 unknowns): 5
 Newton iterations (4 and one to confirm the update), 6 residual evaluations,
-``cost_in_linear_solves`` 6-8 (timing noise), against 35 iterations over 9 eps stages,
-cost 30-42, by the continuation from the exact (eps = 0) 1D solution. Wall times are
-noisy on a shared machine, so the tests bound the counts that make the cost: Jacobian
-assemblies (each one LU factorisation and solve) and residual evaluations.
+``cost_in_linear_solves`` 4.3-7.6 over 8 runs (timing noise), against 35 iterations over
+9 eps stages, cost 30-49, by the continuation from the exact (eps = 0) 1D solution. Wall
+times are noisy on a shared machine, so the tests bound the counts that make the cost:
+Jacobian assemblies (each one LU factorisation and solve) and residual evaluations.
 """
 
 from __future__ import annotations
