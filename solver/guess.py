@@ -15,7 +15,7 @@ from solver.scenes import Scene, janssen_length, janssen_pressure
 
 
 def initial_guess(case: Case, scene: Scene, forms: GranularForms,
-                  ref: ChuteReference | None = None) -> bool:
+                  ref: ChuteReference | None) -> bool:
     """Set the unknowns to what the case knows of its solution; True if that guess is
     accurate (close to the solution at the final regularisation, where Newton is tried
     first: ``solver.simulate``).
