@@ -247,7 +247,11 @@ class Newton(_Strict):
 
 
 class SolverOptions(_Strict):
-    element: Literal["taylor_hood"] = _field("taylor_hood", "velocity/pressure pair: P2/P1")
+    element: Literal["taylor_hood", "p1p1"] = _field(
+        "taylor_hood", "velocity/pressure pair: `taylor_hood` P2/P1 (inf-sup stable); `p1p1` "
+        "equal-order P1/P1, about 3x fewer dofs, stabilised by a Brezzi-Pitkaranta term "
+        "0.1 rho h^2/eta grad p . grad q in the mass equation (exact where grad p = 0, O(h) "
+        "otherwise); the velocity error is first order in h larger")
     inertia: bool = _field(True, "keep rho (u.grad)u in the momentum equation")
     nitsche_penalty: Positive = _field(20.0, "gamma_N of the wall penalty gamma_N eta/h_n on u.n "
                                        "(h_n: cell height normal to the wall)")

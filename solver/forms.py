@@ -133,6 +133,10 @@ BoundaryCondition = CoulombWall | NoSlipWall | Symmetry | Opening
 class FormOptions:
     """Discretisation and regularisation choices (defaults used by the chute runs).
 
+    element: velocity/pressure pair, a key of ``ELEMENTS``: "taylor_hood" (P2/P1,
+        inf-sup stable) or "p1p1" (equal-order P1/P1, stabilised by the Brezzi-Pitkaranta
+        term of ``_equal_order_stabilization`` with coefficient equal_order_stabilization).
+
     quadrature_degree: on dx and ds for every form (the coefficients are not polynomial;
         residual and Jacobian must use the same rule for quadratic Newton convergence).
     nitsche_penalty: gamma_N in gamma_N eta / h_n (h_n = 2|K|/|F|, the cell height over
@@ -153,7 +157,8 @@ class FormOptions:
         chutes' I = 0.15).
     """
 
-    velocity_degree: int = 2
+    element: str = "taylor_hood"
+    equal_order_stabilization: float = 0.1
     quadrature_degree: int = 6
     nitsche_penalty: float = 20.0
     nitsche_theta: float = 0.0
@@ -256,6 +261,10 @@ class GranularForms:
             f.x.array[:] = values
 
 
+ELEMENTS: dict[str, tuple[int, int]] = {"taylor_hood": (2, 1), "p1p1": (1, 1)}
+"""(velocity degree, pressure degree) of each velocity/pressure pair."""
+
+
 def _constant(mesh: dolfinx.mesh.Mesh, value) -> fem.Constant:
     return fem.Constant(mesh, np.asarray(value, dtype=dolfinx.default_scalar_type))
 
@@ -286,6 +295,21 @@ def _pressure_stabilization(gamma_p, rh: Rheology, constants, inertial_number, r
         * ufl.inner(ufl.jump(ufl.grad(p)), ufl.jump(ufl.grad(q))) * dS
 
 
+def _equal_order_stabilization(alpha, rho, eta, p, q, mesh, dx) -> ufl.Form:
+    """Brezzi-Pitkaranta term for equal-order P1/P1, added to the mass equation:
+
+        alpha sum_K int_K rho h_K^2 / eta grad p . grad q dx
+
+    Equal order violates the inf-sup condition (checkerboard pressure modes in the
+    nearly incompressible plug, where d rho/d p -> 0); the term gives the pressure an
+    H1 control scaled, like the velocity-pressure coupling, by h^2 / eta (Brezzi &
+    Pitkaranta 1984). It is consistent to O(h) only, and exact where grad p = 0 (the
+    fully developed chute: p uniform, so the verification against 1D is unaffected).
+    """
+    h = ufl.CellDiameter(mesh)
+    return alpha * rho * h * h / eta * ufl.inner(ufl.grad(p), ufl.grad(q)) * dx
+
+
 def build_problem(domain: DomainMesh, material: Material,
                   boundary_conditions: dict[str, BoundaryCondition],
                   flow_rate: FlowRate | None = None,
@@ -306,12 +330,16 @@ def build_problem(domain: DomainMesh, material: Material,
     if with_multiplier != (flow_rate is not None):
         raise ValueError("an Opening with flow_rate_multiplier needs a FlowRate, and back")
 
-    # Spaces: Taylor-Hood P2/P1, plus a real number for the flow-rate multiplier
+    if options.element not in ELEMENTS:
+        raise ValueError(f"element {options.element!r} is not one of {sorted(ELEMENTS)}")
+
+    # Spaces: Taylor-Hood P2/P1 or P1/P1, plus a real number for the flow-rate multiplier
     cell, gdim, fdim = mesh.basix_cell(), mesh.geometry.dim, mesh.topology.dim - 1
     dtype = mesh.geometry.x.dtype
-    V = fem.functionspace(mesh, basix.ufl.element("Lagrange", cell, options.velocity_degree,
+    velocity_degree, pressure_degree = ELEMENTS[options.element]
+    V = fem.functionspace(mesh, basix.ufl.element("Lagrange", cell, velocity_degree,
                                                   shape=(gdim,), dtype=dtype))
-    Q = fem.functionspace(mesh, basix.ufl.element("Lagrange", cell, options.velocity_degree - 1,
+    Q = fem.functionspace(mesh, basix.ufl.element("Lagrange", cell, pressure_degree,
                                                   dtype=dtype))
     spaces = [V, Q]
     if with_multiplier:
@@ -337,7 +365,8 @@ def build_problem(domain: DomainMesh, material: Material,
              nitsche_theta=_constant(mesh, options.nitsche_theta),
              inertia=_constant(mesh, 1.0 if options.inertia else 0.0),
              pressure_stabilization=_constant(mesh, options.pressure_stabilization),
-             inertial_number_cap=_constant(mesh, options.inertial_number_cap))
+             inertial_number_cap=_constant(mesh, options.inertial_number_cap),
+             equal_order_stabilization=_constant(mesh, options.equal_order_stabilization))
     rheology_constants = {name: c[name] for name in PARAMETER_NAMES}
     d, rho_p, g = c["grain_diameter"], c["grain_density"], c["gravity"]
     g_abs = ufl.sqrt(ufl.dot(g, g))
@@ -384,6 +413,8 @@ def build_problem(domain: DomainMesh, material: Material,
     mass = -rho * ufl.dot(u, ufl.grad(q)) * dx
     mass += _pressure_stabilization(c["pressure_stabilization"], rh, rheology_constants,
                                     inertial_number, rho_p, p_plus, u, eps_u, p, q, mesh, metadata)
+    if velocity_degree == pressure_degree:
+        mass += _equal_order_stabilization(c["equal_order_stabilization"], rho, eta, p, q, mesh, dx)
     constraint = None
 
     bcs: list[fem.DirichletBC] = []

@@ -52,7 +52,7 @@ class Progress:
 
 def form_options(case: Case) -> FormOptions:
     s = case.solver
-    return FormOptions(quadrature_degree=s.quadrature_degree, nitsche_penalty=s.nitsche_penalty,
+    return FormOptions(element=s.element, quadrature_degree=s.quadrature_degree, nitsche_penalty=s.nitsche_penalty,
                        inertia=s.inertia, eps_hat=s.continuation.start,
                        eps_u_hat=s.continuation.start,
                        pressure_floor_hat=s.regularization.pressure_floor,
