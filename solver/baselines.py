@@ -1,0 +1,230 @@
+"""Baseline steady solvers that Newton (``solver.newton``) is measured against.
+
+Both reuse the residual of ``solver.forms`` as it is (the equations are written once)
+and run at a fixed regularisation (the final one of the case) from the forms' current
+state. Each iteration is one residual assembly, one Jacobian assembly, one LU
+factorisation and solve by MUMPS, and the update x <- x - J~^-1 F(x), where J~ is:
+
+* **Picard** (``picard``): the Jacobian of the residual with the viscosity eta, the solid
+  fraction phi (so the density rho_p phi) and the advecting velocity of the inertia
+  rho (grad u) u lagged, i.e. evaluated at the previous iterate and not differentiated
+  (``picard_jacobian``: ``ufl.replace`` of u, p by lagged Functions inside those three
+  coefficients, the derivative, then the lagged Functions replaced back by u, p). The
+  remaining nonlinearities (the regularised Coulomb traction and the smooth floor of
+  the wall stress, the speed in the pressure stabilisation) are linearised exactly. With
+  everything nonlinear lagged, x - J~^-1 F(x) is the solution of the lagged linear
+  problem: the classical fixed-point iteration.
+* **pseudo-time stepping** (``pseudo_time``): backward Euler in a pseudo time on
+  rho_p phi du/dt + (steady residual) = 0, one Newton step per time step (the
+  linearised implicit Euler step): (J + M/dt) dx = -F(x), M the mass matrix of
+  rho_p phi. The first step is CFL-like, dt_0 = cfl h_min / max|u|; then switched
+  evolution relaxation (SER, Mulder & van Leer 1985): dt_{n+1} = dt_n R_n / R_{n+1} with
+  R the steady residual norm, the growth per step bounded by ``max_growth``.
+
+``stop(state)`` decides when a baseline has done its job (the benchmark: its velocity
+within a tolerance of Newton's, so that its error against the exact 1D solution equals
+Newton's); the time it takes is not counted. A time cap ends a baseline that does not
+get there, reported as such.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import dolfinx.fem.petsc
+import numpy as np
+import ufl
+from dolfinx import fem
+from dolfinx.fem.forms import derivative_block
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from solver.forms import GranularForms
+from solver.newton import NewtonOptions, _prefix_counter
+
+
+@dataclass(slots=True)
+class BaselineIteration:
+    """One iteration: linear solves so far, solve time so far, steady residual norm
+    before the step, the stop callback's measure after it, pseudo time step (or NaN)."""
+
+    iteration: int
+    time_s: float
+    residual_norm: float
+    measure: float
+    time_step: float = math.nan
+
+
+@dataclass(slots=True)
+class BaselineResult:
+    method: str
+    reached: bool                 # stop() said done before the caps
+    iterations: int               # = linear solves (LU factorisations)
+    solve_time_s: float           # assembly + LU + solve, without the stop checks
+    message: str
+    history: list[BaselineIteration] = field(default_factory=list)
+
+    @property
+    def measure(self) -> float:
+        return self.history[-1].measure if self.history else math.nan
+
+
+def picard_jacobian(forms: GranularForms) -> list[list[ufl.Form]]:
+    """Block Jacobian of ``forms.residual`` with eta, phi and the advecting velocity lagged."""
+    u, p = forms.velocity, forms.pressure
+    u_lag, p_lag = fem.Function(u.function_space), fem.Function(p.function_space)
+    lag = {u: u_lag, p: p_lag}
+    eta, phi = forms.derived["viscosity"], forms.derived["solid_fraction"]
+    mapping = {eta: ufl.replace(eta, lag), phi: ufl.replace(phi, lag),
+               ufl.dot(ufl.grad(u), u): ufl.dot(ufl.grad(u), u_lag)}
+    lagged = [ufl.replace(block, mapping) for block in forms.residual]
+    coefficients = set().union(*(block.coefficients() for block in lagged))
+    if u_lag not in coefficients or p_lag not in coefficients:
+        raise RuntimeError("picard_jacobian: the lagged coefficients were not found in the residual")
+    back = {u_lag: u, p_lag: p}
+    blocks = [[ufl.replace(J, back) for J in row] for row in derivative_block(lagged, forms.unknowns)]
+    return [[None if J.empty() else J for J in row] for row in blocks]
+
+
+def pseudo_time_residual(forms: GranularForms, velocity_old: fem.Function,
+                         time_step: fem.Constant) -> list[ufl.Form]:
+    """``forms.residual`` plus rho_p phi (u - u_old)/dt . v, scaled like the momentum."""
+    momentum = forms.residual[0]
+    v = momentum.arguments()[0]
+    metadata = momentum.integrals()[0].metadata()
+    c = forms.constants
+    g_abs = ufl.sqrt(ufl.dot(c["gravity"], c["gravity"]))
+    scale = 1 / (c["grain_density"] * g_abs * c["grain_diameter"] ** 2)
+    rho = forms.derived["density"]
+    dx = ufl.Measure("dx", domain=forms.mesh, metadata=metadata)
+    inertia = scale * rho * ufl.dot(forms.velocity - velocity_old, v) / time_step * dx
+    return [momentum + inertia, *forms.residual[1:]]
+
+
+class LinearisedIteration:
+    """x <- x - J~(x)^-1 F(x) for a residual F and an approximate Jacobian J~ (LU by MUMPS)."""
+
+    def __init__(self, forms: GranularForms, residual: list[ufl.Form],
+                 jacobian: list[list[ufl.Form]] | None, newton: NewtonOptions | None = None
+                 ) -> None:
+        self.forms = forms
+        self.prefix = f"granflow_baseline_{next(_prefix_counter)}_"
+        options = (newton or NewtonOptions()).petsc_options()
+        self.problem = dolfinx.fem.petsc.NonlinearProblem(
+            residual, forms.unknowns, bcs=forms.bcs, J=jacobian, kind="mpi",
+            petsc_options_prefix=self.prefix, petsc_options=options)
+        self._update = self.problem.x.duplicate()
+
+    def residual_norm(self) -> float:
+        """Norm of the residual at the Functions' current state (sets up x from them)."""
+        problem = self.problem
+        dolfinx.fem.petsc.assign(self.forms.unknowns, problem.x)
+        problem.solver.computeFunction(problem.x, problem.b)
+        return problem.b.norm()
+
+    def step(self) -> None:
+        """One linear solve from the state of the last ``residual_norm`` call."""
+        problem, snes = self.problem, self.problem.solver
+        A, P = problem.A, problem.P_mat or problem.A
+        snes.computeJacobian(problem.x, A, P)
+        ksp = snes.getKSP()
+        ksp.setOperators(A, P)
+        ksp.solve(problem.b, self._update)
+        if ksp.getConvergedReason() < 0:
+            raise RuntimeError(f"linear solve failed (KSP reason {ksp.getConvergedReason()})")
+        problem.x.axpy(-1.0, self._update)
+        dolfinx.fem.petsc.assign(problem.x, self.forms.unknowns)
+        for f in self.forms.unknowns:
+            f.x.scatter_forward()
+
+    def close(self) -> None:
+        options = PETSc.Options()
+        for key in list(options.getAll()):
+            if key.startswith(self.prefix):
+                options.delValue(key)
+        self._update.destroy()
+        del self.problem
+
+
+def _iterate(method: str, iteration: LinearisedIteration, stop: Callable[[], tuple[bool, float]],
+             max_iterations: int, time_cap_s: float,
+             before_residual: Callable[[], None] | None = None,
+             time_step: Callable[[int, float], float] | None = None) -> BaselineResult:
+    """Run ``iteration`` until stop() is true, the iteration bound or the time cap;
+    ``before_residual()`` and ``time_step(k, residual_norm)`` are pseudo time's hooks."""
+    comm = iteration.forms.mesh.comm
+    elapsed, history = 0.0, []
+    message = f"stopped after {max_iterations} iterations"
+    reached = False
+    for k in range(1, max_iterations + 1):
+        comm.Barrier()
+        start = time.perf_counter()
+        if before_residual is not None:
+            before_residual()
+        norm = iteration.residual_norm()
+        dt = time_step(k, norm) if time_step is not None else math.nan
+        if not math.isfinite(norm):
+            message = "the residual is NaN or Inf"
+            break
+        iteration.step()
+        elapsed += comm.allreduce(time.perf_counter() - start, op=MPI.MAX)
+        done, measure = stop()
+        history.append(BaselineIteration(k, elapsed, norm, measure, dt))
+        if done:
+            reached, message = True, "reached the target"
+            break
+        if not math.isfinite(measure):
+            message = "the iterate holds NaN or Inf"
+            break
+        if elapsed > time_cap_s:
+            message = f"time cap of {time_cap_s:.0f} s reached"
+            break
+    return BaselineResult(method, reached, len(history), elapsed, message, history)
+
+
+def picard(forms: GranularForms, stop: Callable[[], tuple[bool, float]],
+           newton: NewtonOptions | None = None, max_iterations: int = 100000,
+           time_cap_s: float = 300.0) -> BaselineResult:
+    """Picard iteration (see the module docstring) at the forms' current regularisation."""
+    iteration = LinearisedIteration(forms, forms.residual, picard_jacobian(forms), newton)
+    try:
+        return _iterate("picard", iteration, stop, max_iterations, time_cap_s)
+    finally:
+        iteration.close()
+
+
+def pseudo_time(forms: GranularForms, stop: Callable[[], tuple[bool, float]],
+                newton: NewtonOptions | None = None, cfl: float = 1.0, max_growth: float = 2.0,
+                max_iterations: int = 100000, time_cap_s: float = 300.0) -> BaselineResult:
+    """Linearised backward-Euler pseudo-time march with SER steps (module docstring)."""
+    velocity_old = fem.Function(forms.velocity.function_space)
+    time_step = fem.Constant(forms.mesh, PETSc.ScalarType(1.0))
+    iteration = LinearisedIteration(forms, pseudo_time_residual(forms, velocity_old, time_step),
+                                    None, newton)
+    mesh, comm = forms.mesh, forms.mesh.comm
+    cells = np.arange(mesh.topology.index_map(mesh.topology.dim).size_local, dtype=np.int32)
+    h_min = comm.allreduce(float(np.min(mesh.h(mesh.topology.dim, cells))), op=MPI.MIN)
+    speed = comm.allreduce(float(np.max(np.abs(forms.velocity.x.array))), op=MPI.MAX)
+    scale = math.sqrt(float(np.linalg.norm(forms.constants["gravity"].value))
+                      * float(forms.constants["grain_diameter"].value))
+    state = {"dt": cfl * h_min / max(speed, scale), "norm": math.nan}
+
+    def start_step() -> None:
+        """u_old <- u: the residual at the step's start is then the steady one."""
+        velocity_old.x.array[:] = forms.velocity.x.array
+
+    def ser(k: int, norm: float) -> float:
+        if k > 1 and norm > 0:
+            state["dt"] *= min(max_growth, state["norm"] / norm)
+        state["norm"] = norm
+        time_step.value = state["dt"]
+        return state["dt"]
+
+    try:
+        return _iterate("pseudo_time", iteration, stop, max_iterations, time_cap_s,
+                        start_step, ser)
+    finally:
+        iteration.close()

@@ -1,0 +1,305 @@
+"""Work-precision benchmark on the fully developed chute (issue 4), outside the test run.
+
+    python -m tests.benchmarks.work_precision [--out docs/benchmarks] [--quick]
+
+* Newton grid: ``granflow run``'s pipeline (``solver.simulate.run_case``) on
+  cases/chute_fully_developed.yaml over mesh size x wall refinement x element x final
+  regularisation (``GRID``). Per run: velocity L2 and pressure errors against the exact
+  1D solution (summary.json ``chute_vs_1d``), run and Newton wall times, Newton
+  iterations, dofs, peak memory (``ru_maxrss`` of a subprocess per run). Writes
+  ``work_precision.csv`` and ``work_precision.png`` (log-log error vs run wall time,
+  the Pareto front marked) and prints the front.
+* Baselines (``solver.baselines``) on the default case, in one subprocess after its
+  Newton run: Picard and pseudo-time stepping (SER and fixed-CFL steps), each at the
+  case's final regularisation from the same initial state as Newton (the interpolated
+  exact 1D solution), stopped when the velocity on the mid section is within
+  ``TOLERANCE`` x (Newton's error) of Newton's, so that its error against the 1D
+  solution equals Newton's to 10 %, or at the time cap. Writes ``baselines.csv`` with
+  time(baseline) / time(Newton solve).
+
+Times are wall times on a shared machine: each row carries the load average at its start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_CASE = ROOT / "cases" / "chute_fully_developed.yaml"
+GRID = {"cell_size": (2e-3, 1e-3, 5e-4), "wall_refinement": (1, 4),
+        "element": ("taylor_hood", "p1p1"), "shear_rate_eps": (1e-4, 1e-6)}
+QUICK_GRID = {"cell_size": (2e-3,), "wall_refinement": (1,), "element": ("taylor_hood", "p1p1"),
+              "shear_rate_eps": (1e-3,)}
+SLIP_EPS_RATIO = 10.0          # slip_eps / shear_rate_eps, as in the case defaults (1e-5 / 1e-6)
+TOLERANCE = 0.1                # baselines stop within 0.1 x Newton's error of Newton's velocity
+PROFILE_POINTS = 401
+BASELINES = {"picard": {}, "pseudo_time_ser": {"cfl": 1.0, "max_growth": 2.0},
+             "pseudo_time_cfl": {"cfl": 1.0, "max_growth": 1.0}}
+CSV_COLUMNS = ("element", "cell_size", "wall_cell_size", "shear_rate_eps", "slip_eps", "status",
+               "dofs", "newton_iterations", "velocity_l2_relative_error",
+               "pressure_relative_error", "slip_velocity_error", "solve_time_s", "wall_time_s",
+               "peak_memory_mb", "load_average", "pareto")
+BASELINE_COLUMNS = ("method", "reached", "linear_solves", "solve_time_s", "time_ratio_to_newton",
+                    "velocity_l2_relative_error", "distance_to_newton", "target_distance",
+                    "time_cap_s", "message", "dofs", "load_average")
+
+
+def configure(config: dict[str, Any], name: str):
+    """The default chute case with one grid point's mesh, element and regularisation."""
+    from solver.case import Case, load_case
+
+    data = load_case(DEFAULT_CASE).model_dump(mode="json")
+    data["name"] = name
+    data["mesh"]["cell_size"] = config["cell_size"]
+    data["mesh"]["wall_cell_size"] = config["cell_size"] / config["wall_refinement"]
+    data["solver"]["element"] = config["element"]
+    data["solver"]["regularization"]["shear_rate_eps"] = config["shear_rate_eps"]
+    data["solver"]["regularization"]["slip_eps"] = SLIP_EPS_RATIO * config["shear_rate_eps"]
+    b, y = 0.5 * data["geometry"]["width"], 0.5 * data["geometry"]["length"]
+    data["output"] = {"vtk": False, "profiles": [
+        {"name": "mid", "start": [0.0, y], "end": [b, y], "points": PROFILE_POINTS}]}
+    return Case.model_validate(data)
+
+
+def _peak_memory_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # kB on Linux
+
+
+def newton_row(config: dict[str, Any], out: Path) -> dict[str, Any]:
+    """One Newton run of the grid (in this process)."""
+    from solver.simulate import SolveFailed, run_case
+
+    case = configure(config, "work_precision")
+    row = {"element": config["element"], "cell_size": case.mesh.cell_size,
+           "wall_cell_size": case.mesh.wall_cell_size,
+           "shear_rate_eps": case.solver.regularization.shear_rate_eps,
+           "slip_eps": case.solver.regularization.slip_eps, "load_average": os.getloadavg()[0]}
+    try:
+        summary = run_case(case, out)
+    except SolveFailed as err:
+        summary = err.summary
+    row.update(status=summary["status"], dofs=summary.get("dofs"),
+               newton_iterations=summary.get("newton_iterations"),
+               solve_time_s=summary.get("newton", {}).get("solve_time_s"),
+               wall_time_s=summary.get("wall_time_s"))
+    if summary["status"] == "converged":
+        check = summary["chute_vs_1d"]
+        row.update({key: check[key] for key in ("velocity_l2_relative_error",
+                                                "pressure_relative_error", "slip_velocity_error")})
+    row["peak_memory_mb"] = _peak_memory_mb()
+    return row
+
+
+def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[dict[str, Any]]:
+    """Newton on ``config``, then each baseline from the same initial state (this process)."""
+    import solver.environment  # noqa: F401
+    from mpi4py import MPI
+
+    from solver import baselines
+    from solver.fields import sample
+    from solver.forms import build_problem
+    from solver.guess import initial_guess
+    from solver.output import read_profile
+    from solver.runs import chute_reference
+    from solver.scenes import build_scene
+    from solver.simulate import _chute_check, form_options, newton_options, run_case
+
+    comm = MPI.COMM_WORLD
+    case = configure(config, "baselines")
+    summary = run_case(case, out)
+    newton_time = summary["newton"]["solve_time_s"]
+    newton_error = summary["chute_vs_1d"]["velocity_l2_relative_error"]
+    profile = read_profile(out / "profile_mid.csv")
+    x = profile["x"]
+    points = np.column_stack([x, profile["y"]])
+    ref = chute_reference(case)
+    speed_norm = float(np.sqrt(np.trapezoid(ref.velocity(x) ** 2, x)))
+    target = TOLERANCE * newton_error
+    rows = [{"method": "newton", "reached": True, "linear_solves": summary["newton_iterations"],
+             "solve_time_s": newton_time, "time_ratio_to_newton": 1.0,
+             "velocity_l2_relative_error": newton_error, "distance_to_newton": 0.0,
+             "target_distance": target, "time_cap_s": math.nan,
+             "message": summary["newton"]["message"], "dofs": summary["dofs"],
+             "load_average": os.getloadavg()[0]}]
+    scene = build_scene(case, comm, ref)
+    regularization = case.solver.regularization
+    for method, options in BASELINES.items():
+        load = os.getloadavg()[0]
+        forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
+                              scene.flow_rate, form_options(case))
+        initial_guess(case, scene, forms)
+        forms.set_regularization(regularization.shear_rate_eps, regularization.slip_eps)
+
+        def stop() -> tuple[bool, float]:
+            u = sample([forms.velocity], points, comm)[0][:, 1]
+            distance = float(np.sqrt(np.trapezoid((u - profile["u_y"]) ** 2, x))) / speed_norm
+            return distance <= target, distance
+
+        run = baselines.picard if method == "picard" else baselines.pseudo_time
+        result = run(forms, stop, newton_options(case), time_cap_s=time_cap_s, **options)
+        error = _chute_check(case, ref, forms, comm)["velocity_l2_relative_error"]
+        rows.append({"method": method, "reached": result.reached,
+                     "linear_solves": result.iterations, "solve_time_s": result.solve_time_s,
+                     "time_ratio_to_newton": result.solve_time_s / newton_time,
+                     "velocity_l2_relative_error": error, "distance_to_newton": result.measure,
+                     "target_distance": target, "time_cap_s": time_cap_s,
+                     "message": result.message, "dofs": forms.dofs, "load_average": load})
+    return rows
+
+
+def pareto_front(rows: list[dict[str, Any]], time_key: str = "wall_time_s") -> list[int]:
+    """Indices of the converged rows that no other row beats in both time and error."""
+    done = [i for i, r in enumerate(rows) if r["status"] == "converged"]
+    done.sort(key=lambda i: (rows[i][time_key], rows[i]["velocity_l2_relative_error"]))
+    front, best = [], math.inf
+    for i in done:
+        if rows[i]["velocity_l2_relative_error"] < best:
+            front.append(i)
+            best = rows[i]["velocity_l2_relative_error"]
+    return front
+
+
+def label(row: dict[str, Any]) -> str:
+    element = "P2/P1" if row["element"] == "taylor_hood" else "P1/P1"
+    return (f"{element} h={row['cell_size']:.0e} h_w={row['wall_cell_size']:.2g} "
+            f"eps={row['shear_rate_eps']:.0e}")
+
+
+def plot(rows: list[dict[str, Any]], front: list[int], path: Path) -> None:
+    """Log-log error vs wall time, one marker per element and colour per eps, front joined."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    markers = {"taylor_hood": ("o", "P2/P1"), "p1p1": ("s", "P1/P1")}
+    epsilons = sorted({r["shear_rate_eps"] for r in rows})
+    colours = dict(zip(epsilons, plt.cm.viridis(np.linspace(0.1, 0.8, len(epsilons)))))
+    for (element, eps), group in itertools.groupby(
+            sorted((r for r in rows if r["status"] == "converged"),
+                   key=lambda r: (r["element"], r["shear_rate_eps"])),
+            key=lambda r: (r["element"], r["shear_rate_eps"])):
+        group = list(group)
+        marker, name = markers[element]
+        filled = [r["wall_cell_size"] < r["cell_size"] for r in group]
+        for refined in (False, True):
+            pts = [r for r, f in zip(group, filled) if f == refined]
+            if pts:
+                ax.scatter([r["wall_time_s"] for r in pts],
+                           [r["velocity_l2_relative_error"] for r in pts], marker=marker, s=45,
+                           facecolors=colours[eps] if refined else "none",
+                           edgecolors=colours[eps],
+                           label=f"{name}, eps={eps:.0e}, {'wall-refined' if refined else 'uniform'}")
+    ordered = [rows[i] for i in front]
+    ax.plot([r["wall_time_s"] for r in ordered], [r["velocity_l2_relative_error"] for r in ordered],
+            "k--", lw=1, label="Pareto front")
+    for r in ordered:
+        ax.annotate(label(r), (r["wall_time_s"], r["velocity_l2_relative_error"]), fontsize=6,
+                    xytext=(4, 4), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("run wall time [s] (mesh + forms + Newton continuation + output)")
+    ax.set_ylabel("velocity L2 error vs exact 1D solution (relative)")
+    ax.set_title("Work-precision, fully developed chute W = 50 d, delta = 25 deg")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _child(kind: str, config: dict[str, Any], time_cap_s: float) -> Any:
+    """Run one job in a fresh interpreter (clean peak memory); its JSON is the last line."""
+    command = [sys.executable, "-m", "tests.benchmarks.work_precision", "--child", kind,
+               json.dumps(config), "--time-cap", str(time_cap_s)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1",
+           "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"{kind} {config} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]], columns: tuple[str, ...]) -> None:
+    with path.open("w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def run(out: Path, grid: dict[str, tuple], baseline_config: dict[str, Any] | None,
+        time_cap_s: float, warm_up: bool = True, say=print) -> dict[str, Any]:
+    """The whole benchmark: grid (one subprocess per point), then the baselines.
+    ``warm_up``: first one untimed run per element, so that no timed run compiles forms."""
+    out.mkdir(parents=True, exist_ok=True)
+    configs = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
+    for element in grid["element"] if warm_up else ():
+        _child("newton", {**configs[0], "element": element}, time_cap_s)
+    rows = []
+    for config in configs:
+        row = _child("newton", config, time_cap_s)
+        rows.append(row)
+        say(f"{label(row)}: {row['status']}, {row['dofs']} dofs, "
+            f"{row.get('velocity_l2_relative_error', math.nan):.3g} error, "
+            f"{row['wall_time_s']:.1f} s, load {row['load_average']:.1f}")
+    front = pareto_front(rows)
+    for i, row in enumerate(rows):
+        row["pareto"] = i in front
+    _write_csv(out / "work_precision.csv", rows, CSV_COLUMNS)
+    plot(rows, front, out / "work_precision.png")
+    say("Pareto front (fastest first):")
+    for i in front:
+        say(f"  {label(rows[i])}: error {rows[i]['velocity_l2_relative_error']:.3g}, "
+            f"{rows[i]['wall_time_s']:.1f} s")
+    result = {"rows": rows, "front": front, "baselines": []}
+    if baseline_config is not None:
+        result["baselines"] = _child("baselines", baseline_config, time_cap_s)
+        _write_csv(out / "baselines.csv", result["baselines"], BASELINE_COLUMNS)
+        for row in result["baselines"]:
+            say(f"{row['method']}: {row['linear_solves']} linear solves, "
+                f"{row['solve_time_s']:.1f} s, ratio {row['time_ratio_to_newton']:.2f}, "
+                f"{row['message']}")
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
+    parser.add_argument("--quick", action="store_true", help="tiny grid (smoke test)")
+    parser.add_argument("--no-baselines", action="store_true")
+    parser.add_argument("--time-cap", type=float, default=150.0,
+                        help="wall-time cap of each baseline [s]")
+    parser.add_argument("--child", nargs=2, metavar=("KIND", "CONFIG"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        kind, config = args.child[0], json.loads(args.child[1])
+        with tempfile.TemporaryDirectory() as tmp:
+            result = (newton_row(config, Path(tmp)) if kind == "newton"
+                      else baseline_rows(config, Path(tmp), args.time_cap))
+        print(json.dumps(result))
+        return 0
+    grid = QUICK_GRID if args.quick else GRID
+    baseline = None if args.no_baselines else {
+        "cell_size": 1e-3, "wall_refinement": 4, "element": "taylor_hood", "shear_rate_eps": 1e-6}
+    start = time.perf_counter()
+    run(Path(args.out), grid, baseline, args.time_cap, warm_up=not args.quick)
+    print(f"benchmark done in {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
