@@ -50,7 +50,7 @@ def test_baseline_converges_to_newton(newton, method):
     scene = build_scene(case, comm, ref)
     forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
                           scene.flow_rate, form_options(case))
-    initial_guess(case, scene, forms)
+    initial_guess(case, scene, forms, ref)
     forms.set_regularization(case.solver.regularization.shear_rate_eps,
                              case.solver.regularization.slip_eps)
 

@@ -141,7 +141,7 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
         load = os.getloadavg()[0]
         forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
                               scene.flow_rate, form_options(case))
-        initial_guess(case, scene, forms)
+        initial_guess(case, scene, forms, ref)
         forms.set_regularization(regularization.shear_rate_eps, regularization.slip_eps)
 
         def stop() -> tuple[bool, float]:
