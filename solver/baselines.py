@@ -19,11 +19,14 @@ factorisation and solve by MUMPS, and the update x <- x - J~^-1 F(x), where J~ i
   linearised implicit Euler step): (J + M/dt) dx = -F(x), M the mass matrix of
   rho_p phi. The first step is CFL-like, dt_0 = cfl h_min / max|u|; then switched
   evolution relaxation (SER, Mulder & van Leer 1985): dt_{n+1} = dt_n R_n / R_{n+1} with
-  R the steady residual norm, the growth per step bounded by ``max_growth``.
+  R the steady residual norm, the growth per step bounded by ``max_growth`` (1: fixed
+  CFL-like steps). The pressure has no pseudo-time term: it stays the multiplier of the
+  (nearly incompressible) mass equation, solved at each step.
 
-``stop(state)`` decides when a baseline has done its job (the benchmark: its velocity
-within a tolerance of Newton's, so that its error against the exact 1D solution equals
-Newton's); the time it takes is not counted. A time cap ends a baseline that does not
+``newton`` runs Newton's method (exact Jacobian) through the same loop, so that all
+three are timed alike. ``stop()`` decides when an iteration has done its job (the
+benchmark: its velocity within a tolerance of Newton's, so that its error against the
+exact 1D solution equals Newton's); the time it takes is not counted. A time cap ends a baseline that does not
 get there, reported as such.
 """
 
@@ -183,6 +186,19 @@ def _iterate(method: str, iteration: LinearisedIteration, stop: Callable[[], tup
             message = f"time cap of {time_cap_s:.0f} s reached"
             break
     return BaselineResult(method, reached, len(history), elapsed, message, history)
+
+
+def newton(forms: GranularForms, stop: Callable[[], tuple[bool, float]],
+           newton: NewtonOptions | None = None, max_iterations: int = 100,
+           time_cap_s: float = 300.0) -> BaselineResult:
+    """Newton's method (exact Jacobian, full steps) under the same stop test and timing as
+    the baselines: the reference of a comparison at equal error (``solver.newton`` runs
+    the production Newton, converged to its own tolerances)."""
+    iteration = LinearisedIteration(forms, forms.residual, None, newton)
+    try:
+        return _iterate("newton", iteration, stop, max_iterations, time_cap_s)
+    finally:
+        iteration.close()
 
 
 def picard(forms: GranularForms, stop: Callable[[], tuple[bool, float]],

@@ -53,7 +53,7 @@ CSV_COLUMNS = ("element", "cell_size", "wall_cell_size", "shear_rate_eps", "slip
                "dofs", "newton_iterations", "velocity_l2_relative_error",
                "pressure_relative_error", "slip_velocity_error", "solve_time_s", "wall_time_s",
                "peak_memory_mb", "load_average", "pareto")
-BASELINE_COLUMNS = ("method", "reached", "linear_solves", "solve_time_s", "time_ratio_to_newton",
+BASELINE_COLUMNS = ("start", "method", "reached", "linear_solves", "solve_time_s", "time_ratio_to_newton",
                     "velocity_l2_relative_error", "distance_to_newton", "target_distance",
                     "time_cap_s", "message", "dofs", "load_average")
 
@@ -104,8 +104,24 @@ def newton_row(config: dict[str, Any], out: Path) -> dict[str, Any]:
     return row
 
 
+def plug_state(forms, ref) -> None:
+    """A start that knows no profile: a plug at the 1D mean velocity under the 1D pressure."""
+    speed = ref.mass_flow_rate / (ref.grain_density * ref.mean_solid_fraction * 2 * ref.half_width)
+    forms.velocity.interpolate(lambda x: np.vstack([np.zeros_like(x[0]), np.full_like(x[0], -speed)]))
+    forms.pressure.x.array[:] = ref.pressure
+    if forms.multiplier is not None:
+        forms.multiplier.x.array[:] = ref.pressure
+
+
 def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[dict[str, Any]]:
-    """Newton on ``config``, then each baseline from the same initial state (this process)."""
+    """Newton and the baselines on ``config`` from two initial states (in this process).
+
+    ``guess``: the run pipeline's initial guess (``solver.guess.initial_guess``); Newton's
+    reference solution is the pipeline's run (``run_case``, converged to its tolerances),
+    and Newton is timed again through the baselines' loop under their stop test (equal
+    error). ``plug``: ``plug_state``; Newton is the pipeline's continuation
+    (``solver.newton``, converged to its tolerances) from there.
+    """
     import solver.environment  # noqa: F401
     from mpi4py import MPI
 
@@ -113,15 +129,15 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
     from solver.fields import sample
     from solver.forms import build_problem
     from solver.guess import initial_guess
+    from solver.newton import ContinuationSolver
     from solver.output import read_profile
     from solver.runs import chute_reference
     from solver.scenes import build_scene
-    from solver.simulate import _chute_check, form_options, newton_options, run_case
+    from solver.simulate import _chute_check, continuation, form_options, newton_options, run_case
 
     comm = MPI.COMM_WORLD
     case = configure(config, "baselines")
     summary = run_case(case, out)
-    newton_time = summary["newton"]["solve_time_s"]
     newton_error = summary["chute_vs_1d"]["velocity_l2_relative_error"]
     profile = read_profile(out / "profile_mid.csv")
     x = profile["x"]
@@ -129,35 +145,64 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
     ref = chute_reference(case)
     speed_norm = float(np.sqrt(np.trapezoid(ref.velocity(x) ** 2, x)))
     target = TOLERANCE * newton_error
-    rows = [{"method": "newton", "reached": True, "linear_solves": summary["newton_iterations"],
-             "solve_time_s": newton_time, "time_ratio_to_newton": 1.0,
-             "velocity_l2_relative_error": newton_error, "distance_to_newton": 0.0,
-             "target_distance": target, "time_cap_s": math.nan,
-             "message": summary["newton"]["message"], "dofs": summary["dofs"],
-             "load_average": os.getloadavg()[0]}]
     scene = build_scene(case, comm, ref)
     regularization = case.solver.regularization
-    for method, options in BASELINES.items():
-        load = os.getloadavg()[0]
+    rows = []
+
+    def add(start: str, method: str, reached: bool, solves: int, seconds: float, forms,
+            measure: float, message: str, load: float, cap: float = math.nan) -> None:
+        rows.append({"start": start, "method": method, "reached": reached, "linear_solves": solves,
+                     "solve_time_s": seconds,
+                     "velocity_l2_relative_error":
+                         _chute_check(case, ref, forms, comm)["velocity_l2_relative_error"],
+                     "distance_to_newton": measure, "target_distance": target,
+                     "time_cap_s": cap, "message": message, "dofs": forms.dofs,
+                     "load_average": load})
+
+    def fresh(start: str):
         forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
                               scene.flow_rate, form_options(case))
-        initial_guess(case, scene, forms, ref)
-        forms.set_regularization(regularization.shear_rate_eps, regularization.slip_eps)
+        if start == "guess":
+            initial_guess(case, scene, forms, ref)
+        else:
+            plug_state(forms, ref)
+        return forms
 
-        def stop() -> tuple[bool, float]:
+    rows.append({"start": "guess", "method": "newton_pipeline", "reached": True,
+                 "linear_solves": summary["newton_iterations"],
+                 "solve_time_s": summary["newton"]["solve_time_s"],
+                 "velocity_l2_relative_error": newton_error, "distance_to_newton": 0.0,
+                 "target_distance": target, "time_cap_s": math.nan,
+                 "message": summary["newton"]["message"], "dofs": summary["dofs"],
+                 "load_average": os.getloadavg()[0]})
+    for start in ("guess", "plug"):
+        if start == "plug":
+            load, forms = os.getloadavg()[0], fresh(start)
+            with ContinuationSolver(forms, newton_options(case), continuation(case)) as solver:
+                result = solver.solve()
             u = sample([forms.velocity], points, comm)[0][:, 1]
             distance = float(np.sqrt(np.trapezoid((u - profile["u_y"]) ** 2, x))) / speed_norm
-            return distance <= target, distance
+            add(start, "newton_continuation", result.converged, result.total_iterations,
+                result.wall_time_s, forms, distance, result.message, load)
+        methods = {"newton": (baselines.newton, {})} if start == "guess" else {}
+        methods.update({name: (baselines.picard if name == "picard" else baselines.pseudo_time,
+                               options) for name, options in BASELINES.items()})
+        for method, (solve, options) in methods.items():
+            load, forms = os.getloadavg()[0], fresh(start)
+            forms.set_regularization(regularization.shear_rate_eps, regularization.slip_eps)
 
-        run = baselines.picard if method == "picard" else baselines.pseudo_time
-        result = run(forms, stop, newton_options(case), time_cap_s=time_cap_s, **options)
-        error = _chute_check(case, ref, forms, comm)["velocity_l2_relative_error"]
-        rows.append({"method": method, "reached": result.reached,
-                     "linear_solves": result.iterations, "solve_time_s": result.solve_time_s,
-                     "time_ratio_to_newton": result.solve_time_s / newton_time,
-                     "velocity_l2_relative_error": error, "distance_to_newton": result.measure,
-                     "target_distance": target, "time_cap_s": time_cap_s,
-                     "message": result.message, "dofs": forms.dofs, "load_average": load})
+            def stop() -> tuple[bool, float]:
+                u = sample([forms.velocity], points, comm)[0][:, 1]
+                distance = float(np.sqrt(np.trapezoid((u - profile["u_y"]) ** 2, x))) / speed_norm
+                return distance <= target, distance
+
+            result = solve(forms, stop, newton_options(case), time_cap_s=time_cap_s, **options)
+            add(start, method, result.reached, result.iterations, result.solve_time_s, forms,
+                result.measure, result.message, load, time_cap_s)
+    for row in rows:
+        newton_row = next(r for r in rows if r["start"] == row["start"]
+                          and r["method"] in ("newton", "newton_continuation"))
+        row["time_ratio_to_newton"] = row["solve_time_s"] / newton_row["solve_time_s"]
     return rows
 
 
@@ -270,7 +315,7 @@ def run(out: Path, grid: dict[str, tuple], baseline_config: dict[str, Any] | Non
         result["baselines"] = _child("baselines", baseline_config, time_cap_s)
         _write_csv(out / "baselines.csv", result["baselines"], BASELINE_COLUMNS)
         for row in result["baselines"]:
-            say(f"{row['method']}: {row['linear_solves']} linear solves, "
+            say(f"{row['start']} {row['method']}: {row['linear_solves']} linear solves, "
                 f"{row['solve_time_s']:.1f} s, ratio {row['time_ratio_to_newton']:.2f}, "
                 f"{row['message']}")
     return result
