@@ -19,15 +19,15 @@ factorisation and solve by MUMPS, and the update x <- x - J~^-1 F(x), where J~ i
   linearised implicit Euler step): (J + M/dt) dx = -F(x), M the mass matrix of
   rho_p phi. The first step is CFL-like, dt_0 = cfl h_min / max|u|; then switched
   evolution relaxation (SER, Mulder & van Leer 1985): dt_{n+1} = dt_n R_n / R_{n+1} with
-  R the steady residual norm, the growth per step bounded by ``max_growth`` (1: fixed
-  CFL-like steps). The pressure has no pseudo-time term: it stays the multiplier of the
-  (nearly incompressible) mass equation, solved at each step.
+  R the steady residual norm, the growth per step bounded by ``max_growth`` (1: the
+  CFL-like first step is never exceeded). The pressure has no pseudo-time term: it
+  stays the multiplier of the (nearly incompressible) mass equation, solved each step.
 
 ``newton`` runs Newton's method (exact Jacobian) through the same loop, so that all
 three are timed alike. ``stop()`` decides when an iteration has done its job (the
 benchmark: its velocity within a tolerance of Newton's, so that its error against the
-exact 1D solution equals Newton's); the time it takes is not counted. A time cap ends a baseline that does not
-get there, reported as such.
+exact 1D solution equals Newton's); the time it takes is not counted. A time cap ends
+an iteration that does not get there, reported as such.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
 import dolfinx.fem.petsc
 import numpy as np
 import ufl

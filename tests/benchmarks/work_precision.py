@@ -326,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
     parser.add_argument("--quick", action="store_true", help="tiny grid (smoke test)")
     parser.add_argument("--no-baselines", action="store_true")
-    parser.add_argument("--time-cap", type=float, default=150.0,
+    parser.add_argument("--time-cap", type=float, default=120.0,
                         help="wall-time cap of each baseline [s]")
     parser.add_argument("--child", nargs=2, metavar=("KIND", "CONFIG"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
