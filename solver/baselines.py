@@ -173,7 +173,11 @@ def _iterate(method: str, iteration: LinearisedIteration, stop: Callable[[], tup
         if not math.isfinite(norm):
             message = "the residual is NaN or Inf"
             break
-        iteration.step()
+        try:
+            iteration.step()
+        except RuntimeError as err:          # LU failed (e.g. a NaN in the Jacobian)
+            message = str(err)
+            break
         elapsed += comm.allreduce(time.perf_counter() - start, op=MPI.MAX)
         done, measure = stop()
         history.append(BaselineIteration(k, elapsed, norm, measure, dt))

@@ -105,8 +105,10 @@ def newton_row(config: dict[str, Any], out: Path) -> dict[str, Any]:
 
 
 def plug_state(forms, ref) -> None:
-    """A start that knows no profile: a plug at the 1D mean velocity under the 1D pressure."""
-    speed = ref.mass_flow_rate / (ref.grain_density * ref.mean_solid_fraction * 2 * ref.half_width)
+    """A start that knows no profile: a jammed plug (phi_max) at the speed that carries the
+    flow rate, under the 1D pressure."""
+    phi_max = ref.rheology.phi_max          # the jammed plug's solid fraction
+    speed = ref.mass_flow_rate / (ref.grain_density * phi_max * 2 * ref.half_width)
     forms.velocity.interpolate(lambda x: np.vstack([np.zeros_like(x[0]), np.full_like(x[0], -speed)]))
     forms.pressure.x.array[:] = ref.pressure
     if forms.multiplier is not None:
