@@ -16,7 +16,7 @@ def _row(time_s: float, error: float, status: str = "converged") -> dict:
 def test_pareto_front_known_answer():
     rows = [_row(1.0, 1e-2), _row(2.0, 2e-2), _row(3.0, 1e-3), _row(0.5, 1e-5, "failed"),
             _row(4.0, 1e-3), _row(5.0, 1e-4)]
-    assert wp.pareto_front(rows) == [0, 2, 5]
+    assert wp.pareto_front(rows, "wall_time_s") == [0, 2, 5]
 
 
 def test_benchmark_smoke(tmp_path):
@@ -27,9 +27,10 @@ def test_benchmark_smoke(tmp_path):
         rows = list(csv.DictReader(stream))
     assert len(rows) == 1 and tuple(rows[0]) == wp.CSV_COLUMNS
     row = rows[0]
-    assert row["status"] == "converged" and row["pareto"] == "True"
+    assert row["status"] == "converged"
+    assert row["pareto_solve_time"] == row["pareto_wall_time"] == "True"
     assert 0 < float(row["velocity_l2_relative_error"]) < 1e-2      # coarse, eps = 1e-3
     assert float(row["peak_memory_mb"]) > 50 and int(row["dofs"]) > 0
     assert float(row["wall_time_s"]) >= float(row["solve_time_s"]) > 0
     assert (tmp_path / "work_precision.png").stat().st_size > 10_000
-    assert result["front"] == [0] and not math.isnan(result["rows"][0]["wall_time_s"])
+    assert result["fronts"] == {"solve_time_s": [0], "wall_time_s": [0]} and not math.isnan(result["rows"][0]["wall_time_s"])

@@ -7,8 +7,10 @@
   regularisation (``GRID``). Per run: velocity L2 and pressure errors against the exact
   1D solution (summary.json ``chute_vs_1d``), run and Newton wall times, Newton
   iterations, dofs, peak memory (``ru_maxrss`` of a subprocess per run). Writes
-  ``work_precision.csv`` and ``work_precision.png`` (log-log error vs run wall time,
-  the Pareto front marked) and prints the front.
+  ``work_precision.csv`` and ``work_precision.png`` (log-log error vs the Newton solve's
+  wall time and vs the whole run's, each with its Pareto front marked) and prints the
+  fronts. The run's time carries ~1.5 s of mesh, forms and output at every size, so
+  its front is the noisier one on a loaded machine.
 * Baselines (``solver.baselines``) on the default case, in one subprocess after its
   Newton run: Picard and pseudo-time stepping (SER and fixed-CFL steps), each at the
   case's final regularisation from the same initial state as Newton (the interpolated
@@ -52,7 +54,7 @@ BASELINES = {"picard": {}, "pseudo_time_ser": {"cfl": 1.0, "max_growth": 2.0},
 CSV_COLUMNS = ("element", "cell_size", "wall_cell_size", "shear_rate_eps", "slip_eps", "status",
                "dofs", "newton_iterations", "velocity_l2_relative_error",
                "pressure_relative_error", "slip_velocity_error", "solve_time_s", "wall_time_s",
-               "peak_memory_mb", "load_average", "pareto")
+               "peak_memory_mb", "load_average", "pareto_solve_time", "pareto_wall_time")
 BASELINE_COLUMNS = ("start", "method", "reached", "linear_solves", "solve_time_s", "time_ratio_to_newton",
                     "velocity_l2_relative_error", "distance_to_newton", "target_distance",
                     "time_cap_s", "message", "dofs", "load_average")
@@ -208,7 +210,7 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
     return rows
 
 
-def pareto_front(rows: list[dict[str, Any]], time_key: str = "wall_time_s") -> list[int]:
+def pareto_front(rows: list[dict[str, Any]], time_key: str) -> list[int]:
     """Indices of the converged rows that no other row beats in both time and error."""
     done = [i for i, r in enumerate(rows) if r["status"] == "converged"]
     done.sort(key=lambda i: (rows[i][time_key], rows[i]["velocity_l2_relative_error"]))
@@ -226,46 +228,54 @@ def label(row: dict[str, Any]) -> str:
             f"eps={row['shear_rate_eps']:.0e}")
 
 
-def plot(rows: list[dict[str, Any]], front: list[int], path: Path) -> None:
-    """Log-log error vs wall time, one marker per element and colour per eps, front joined."""
+TIMES = {"solve_time_s": "Newton solve wall time [s] (assembly + LU, the guess's Newton)",
+         "wall_time_s": "run wall time [s] (mesh + forms + guess + Newton + checks + output)"}
+
+
+def plot(rows: list[dict[str, Any]], fronts: dict[str, list[int]], path: Path) -> None:
+    """Log-log error vs each time of ``TIMES``: one marker per element, one colour per eps,
+    filled when the wall is refined; the Pareto front joined and labelled."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
-    fig, ax = plt.subplots(figsize=(8, 5.5))
+    fig, axes = plt.subplots(1, 2, figsize=(14, 6), sharey=True)
     markers = {"taylor_hood": ("o", "P2/P1"), "p1p1": ("s", "P1/P1")}
     epsilons = sorted({r["shear_rate_eps"] for r in rows})
     colours = dict(zip(epsilons, plt.cm.viridis(np.linspace(0.1, 0.8, len(epsilons)))))
-    for (element, eps), group in itertools.groupby(
-            sorted((r for r in rows if r["status"] == "converged"),
-                   key=lambda r: (r["element"], r["shear_rate_eps"])),
-            key=lambda r: (r["element"], r["shear_rate_eps"])):
-        group = list(group)
-        marker, name = markers[element]
-        filled = [r["wall_cell_size"] < r["cell_size"] for r in group]
-        for refined in (False, True):
-            pts = [r for r, f in zip(group, filled) if f == refined]
-            if pts:
-                ax.scatter([r["wall_time_s"] for r in pts],
-                           [r["velocity_l2_relative_error"] for r in pts], marker=marker, s=45,
-                           facecolors=colours[eps] if refined else "none",
-                           edgecolors=colours[eps],
-                           label=f"{name}, eps={eps:.0e}, {'wall-refined' if refined else 'uniform'}")
-    ordered = [rows[i] for i in front]
-    ax.plot([r["wall_time_s"] for r in ordered], [r["velocity_l2_relative_error"] for r in ordered],
-            "k--", lw=1, label="Pareto front")
-    for r in ordered:
-        ax.annotate(label(r), (r["wall_time_s"], r["velocity_l2_relative_error"]), fontsize=6,
-                    xytext=(4, 4), textcoords="offset points")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("run wall time [s] (mesh + forms + Newton continuation + output)")
-    ax.set_ylabel("velocity L2 error vs exact 1D solution (relative)")
-    ax.set_title("Work-precision, fully developed chute W = 50 d, delta = 25 deg")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    done = [r for r in rows if r["status"] == "converged"]
+    for ax, (key, text) in zip(axes, TIMES.items()):
+        for (element, eps), group in itertools.groupby(
+                sorted(done, key=lambda r: (r["element"], r["shear_rate_eps"])),
+                key=lambda r: (r["element"], r["shear_rate_eps"])):
+            group = list(group)
+            marker, name = markers[element]
+            for refined in (False, True):
+                pts = [r for r in group if (r["wall_cell_size"] < r["cell_size"]) == refined]
+                if pts:
+                    ax.scatter([r[key] for r in pts], [r["velocity_l2_relative_error"] for r in pts],
+                               marker=marker, s=45, edgecolors=colours[eps],
+                               facecolors=colours[eps] if refined else "none",
+                               label=f"{name}, eps={eps:.0e}, "
+                                     f"{'wall-refined' if refined else 'uniform'}")
+        ordered = [rows[i] for i in fronts[key]]
+        ax.plot([r[key] for r in ordered], [r["velocity_l2_relative_error"] for r in ordered],
+                "k--", lw=1, label="Pareto front")
+        for r in ordered:
+            ax.annotate(label(r), (r[key], r["velocity_l2_relative_error"]), fontsize=6,
+                        xytext=(4, 4), textcoords="offset points")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_xlabel(text)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("velocity L2 error vs exact 1D solution (relative)")
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.suptitle("Work-precision, fully developed chute W = 50 d, delta = 25 deg, "
+                 "Mdot = 20 kg/(m s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
@@ -303,16 +313,18 @@ def run(out: Path, grid: dict[str, tuple], baseline_config: dict[str, Any] | Non
         say(f"{label(row)}: {row['status']}, {row['dofs']} dofs, "
             f"{row.get('velocity_l2_relative_error', math.nan):.3g} error, "
             f"{row['wall_time_s']:.1f} s, load {row['load_average']:.1f}")
-    front = pareto_front(rows)
+    fronts = {key: pareto_front(rows, key) for key in TIMES}
     for i, row in enumerate(rows):
-        row["pareto"] = i in front
+        row["pareto_solve_time"] = i in fronts["solve_time_s"]
+        row["pareto_wall_time"] = i in fronts["wall_time_s"]
     _write_csv(out / "work_precision.csv", rows, CSV_COLUMNS)
-    plot(rows, front, out / "work_precision.png")
-    say("Pareto front (fastest first):")
-    for i in front:
-        say(f"  {label(rows[i])}: error {rows[i]['velocity_l2_relative_error']:.3g}, "
-            f"{rows[i]['wall_time_s']:.1f} s")
-    result = {"rows": rows, "front": front, "baselines": []}
+    plot(rows, fronts, out / "work_precision.png")
+    for key in TIMES:
+        say(f"Pareto front in {key} (fastest first):")
+        for i in fronts[key]:
+            say(f"  {label(rows[i])}: error {rows[i]['velocity_l2_relative_error']:.3g}, "
+                f"{rows[i][key]:.2f} s")
+    result = {"rows": rows, "fronts": fronts, "baselines": []}
     if baseline_config is not None:
         result["baselines"] = _child("baselines", baseline_config, time_cap_s)
         _write_csv(out / "baselines.csv", result["baselines"], BASELINE_COLUMNS)
