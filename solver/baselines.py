@@ -87,9 +87,10 @@ def picard_jacobian(forms: GranularForms) -> list[list[ufl.Form]]:
     lagged = [ufl.replace(block, mapping) for block in forms.residual]
     coefficients = set().union(*(block.coefficients() for block in lagged))
     if u_lag not in coefficients or p_lag not in coefficients:
-        raise RuntimeError("picard_jacobian: the lagged coefficients were not found in the residual")
+        raise RuntimeError("picard_jacobian: the lagged coefficients are not in the residual")
     back = {u_lag: u, p_lag: p}
-    blocks = [[ufl.replace(J, back) for J in row] for row in derivative_block(lagged, forms.unknowns)]
+    blocks = [[ufl.replace(J, back) for J in row]
+              for row in derivative_block(lagged, forms.unknowns)]
     return [[None if J.empty() else J for J in row] for row in blocks]
 
 

@@ -33,4 +33,5 @@ def test_benchmark_smoke(tmp_path):
     assert float(row["peak_memory_mb"]) > 50 and int(row["dofs"]) > 0
     assert float(row["wall_time_s"]) >= float(row["solve_time_s"]) > 0
     assert (tmp_path / "work_precision.png").stat().st_size > 10_000
-    assert result["fronts"] == {"solve_time_s": [0], "wall_time_s": [0]} and not math.isnan(result["rows"][0]["wall_time_s"])
+    assert result["fronts"] == {"solve_time_s": [0], "wall_time_s": [0]}
+    assert not math.isnan(result["rows"][0]["wall_time_s"])

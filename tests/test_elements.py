@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from benchmarks.work_precision import configure
 from solver.output import read_profile

@@ -55,7 +55,8 @@ CSV_COLUMNS = ("element", "cell_size", "wall_cell_size", "shear_rate_eps", "slip
                "dofs", "newton_iterations", "velocity_l2_relative_error",
                "pressure_relative_error", "slip_velocity_error", "solve_time_s", "wall_time_s",
                "peak_memory_mb", "load_average", "pareto_solve_time", "pareto_wall_time")
-BASELINE_COLUMNS = ("start", "method", "reached", "linear_solves", "solve_time_s", "time_ratio_to_newton",
+BASELINE_COLUMNS = ("start", "method", "reached", "linear_solves", "solve_time_s",
+                    "time_ratio_to_newton",
                     "velocity_l2_relative_error", "distance_to_newton", "target_distance",
                     "time_cap_s", "message", "dofs", "load_average")
 
@@ -111,7 +112,8 @@ def plug_state(forms, ref) -> None:
     flow rate, under the 1D pressure."""
     phi_max = ref.rheology.phi_max          # the jammed plug's solid fraction
     speed = ref.mass_flow_rate / (ref.grain_density * phi_max * 2 * ref.half_width)
-    forms.velocity.interpolate(lambda x: np.vstack([np.zeros_like(x[0]), np.full_like(x[0], -speed)]))
+    forms.velocity.interpolate(
+        lambda x: np.vstack([np.zeros_like(x[0]), np.full_like(x[0], -speed)]))
     forms.pressure.x.array[:] = ref.pressure
     if forms.multiplier is not None:
         forms.multiplier.x.array[:] = ref.pressure
@@ -254,7 +256,8 @@ def plot(rows: list[dict[str, Any]], fronts: dict[str, list[int]], path: Path) -
             for refined in (False, True):
                 pts = [r for r in group if (r["wall_cell_size"] < r["cell_size"]) == refined]
                 if pts:
-                    ax.scatter([r[key] for r in pts], [r["velocity_l2_relative_error"] for r in pts],
+                    ax.scatter([r[key] for r in pts],
+                               [r["velocity_l2_relative_error"] for r in pts],
                                marker=marker, s=45, edgecolors=colours[eps],
                                facecolors=colours[eps] if refined else "none",
                                label=f"{name}, eps={eps:.0e}, "
