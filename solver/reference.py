@@ -40,17 +40,28 @@ from scipy.optimize import brentq
 from solver.rheology import Rheology, RheologyError
 
 _CHEB_TOL = 1e-15
+_CHEB_NOISE = 1e-13     # round-off floor accepted once doubling the degree stops helping
 _CHEB_MAX_DEGREE = 4096
 
 
 def _chebyshev(func, domain: tuple[float, float]) -> Chebyshev:
-    """Chebyshev interpolant of a smooth function, degree doubled until the tail is negligible."""
+    """Chebyshev interpolant of a smooth function, degree doubled until the tail is negligible.
+
+    Negligible: below 1e-15 of the largest coefficient, or below 1e-13 of it once a doubling
+    no longer shrinks the tail tenfold (the round-off floor of ``func``, e.g. of
+    phi_max - phi near the yield line); the lower degree is then kept.
+    """
     degree = 32
+    previous: tuple[Chebyshev, float] | None = None
     while True:
         cheb = Chebyshev.interpolate(func, degree, domain=domain)
         scale = max(np.max(np.abs(cheb.coef)), 1e-300)
-        if np.max(np.abs(cheb.coef[-4:])) < _CHEB_TOL * scale or degree >= _CHEB_MAX_DEGREE:
+        tail = float(np.max(np.abs(cheb.coef[-4:])))
+        if tail < _CHEB_TOL * scale or degree >= _CHEB_MAX_DEGREE:
             return cheb.trim(_CHEB_TOL * scale)
+        if previous is not None and previous[1] < _CHEB_NOISE * scale and tail > 0.1 * previous[1]:
+            return previous[0].trim(previous[1])
+        previous = (cheb, tail)
         degree *= 2
 
 
