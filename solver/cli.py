@@ -75,6 +75,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             if root:
                 console.print(f"[red]failed[/red] {args.case}: {err} -> {out / 'summary.json'}",
                               soft_wrap=True)
+                if err.summary.get("diagnosis"):
+                    console.print(f"  {err.summary['diagnosis']['text']}", soft_wrap=True)
             return EXIT_FAILED
     if root:
         console.print(f"[green]converged[/green] {summary['newton_iterations']} Newton iterations, "

@@ -146,6 +146,27 @@ def linear_solve_time(solver: ContinuationSolver) -> float:
     return comm.allreduce(elapsed, op=MPI.MAX)
 
 
+def failure_diagnosis(case: Case, ref: ChuteReference | None) -> dict[str, Any] | None:
+    """What the physics says about a failed chute: the 1D solution's inertial number at the
+    wall and in the band, against the Barker-Gray well-posed range (solver.wellposedness)."""
+    if ref is None:
+        return None
+    from solver.wellposedness import ill_posed_fraction, well_posed_intervals
+
+    rheology = case.material.rheology.build()
+    wall_I = float(ref.inertial_number(ref.half_width)[0])
+    band = np.linspace(ref.half_width - ref.band_width, ref.half_width, 201)
+    intervals = well_posed_intervals(rheology)
+    ill = ill_posed_fraction(rheology, ref.inertial_number(band))
+    posed = any(lo < wall_I < hi for lo, hi in intervals)
+    text = (f"1D {ref.branch} branch: inertial number {wall_I:.3g} at the wall, "
+            f"{'inside' if posed else 'outside'} the well-posed range "
+            + ", ".join(f"({lo:.3g}, {hi:.3g})" for lo, hi in intervals)
+            + (f"; the law is ill-posed on {ill:.0%} of the shear band" if math.isfinite(ill) else ""))
+    return {"text": text, "wall_inertial_number_1d": wall_I, "well_posed_intervals": intervals,
+            "ill_posed_band_fraction_1d": ill if math.isfinite(ill) else None}
+
+
 def _write_log(path: Path, events: list[IterationEvent]) -> None:
     with path.open("w", newline="") as stream:
         writer = csv.writer(stream)
@@ -210,6 +231,7 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
                    "stage_reached": None if reached is None else
                    {"stage": reached.stage, "eps_hat": reached.eps_hat,
                     "snes_reason": reached.reason_text},
+                   "diagnosis": failure_diagnosis(case, chute),
                    "wall_time_s": time.perf_counter() - start,
                    "parameters": case.model_dump(mode="json")}
         folder.fail(summary)
