@@ -259,8 +259,13 @@ class SolverOptions(_Strict):
     regularization: Regularization = _field(Regularization(), "regularization of the rheology")
     continuation: Continuation = _field(Continuation(), "continuation in the regularization")
     newton: Newton = _field(Newton(), "nonlinear solver (PETSc SNES newtonls)")
+    linear_solver: Literal["mumps", "iterative"] = _field(
+        "mumps", "linear solver of each Newton step: `mumps` (LU) or `iterative` (FGMRES with a "
+        "Schur fieldsplit: GAMG on the velocity, ILU-GMRES on the pressure; "
+        "docs/iterative-solver.md); both can be tuned by `petsc_options`")
     petsc_options: dict[str, str | int | float | bool] = _field(
-        {}, "extra PETSc options for the SNES/KSP (default: LU by MUMPS)")
+        {}, "extra PETSc options for the SNES/KSP, without prefix (e.g. `ksp_rtol: 1.0e-10`, "
+        "`fieldsplit_u_pc_type: lu`); they override the linear_solver preset")
     time_limit_s: Positive = _field(3600.0, "wall-time bound of the Newton/continuation walk; "
                                     "past it the run fails (exit 3)", "s")
 

@@ -17,7 +17,9 @@ large to small values (default: half a decade per step):
   walked to 1 there (same step control, secant predictor linear in t), and the eps walk
   then continues to its end at t = 1.
 
-Every Newton solve is SNES newtonls with a line search (bt), LU by MUMPS; the
+Every Newton solve is SNES newtonls with a line search (bt), LU by MUMPS or, with
+``linear_solver="iterative"``, FGMRES preconditioned by a Schur-complement fieldsplit
+(velocity | pressure and the flow-rate multiplier, ``ITERATIVE_OPTIONS``); the
 convergence test is ours (see ``NewtonOptions``). Each problem has its own PETSc
 options prefix, cleaned up by ``close()``.
 """
@@ -50,6 +52,23 @@ SNES_REASONS = {
 
 _prefix_counter = itertools.count()
 
+DIRECT_OPTIONS: dict[str, object] = {"ksp_type": "preonly", "pc_type": "lu",
+                                     "pc_factor_mat_solver_type": "mumps"}
+# Krylov recipe for large problems (docs/iterative-solver.md): FGMRES on the whole Jacobian,
+# preconditioned by the Schur factorisation of [[A_uu, A_up], [A_pu, A_pp]] with the split
+# "u" (velocity) | "p" (pressure and, on fully developed chutes, the end-stress multiplier);
+# A_uu by algebraic multigrid, the Schur complement by the "selfp" approximation
+# A_pp - A_pu diag(A_uu)^-1 A_up, solved by ILU-preconditioned GMRES.
+ITERATIVE_OPTIONS: dict[str, object] = {
+    "ksp_type": "fgmres", "ksp_rtol": 1e-8, "ksp_atol": 1e-14, "ksp_max_it": 400,
+    "ksp_gmres_restart": 200,
+    "pc_type": "fieldsplit", "pc_fieldsplit_type": "schur",
+    "pc_fieldsplit_schur_fact_type": "full", "pc_fieldsplit_schur_precondition": "selfp",
+    "fieldsplit_u_ksp_type": "preonly", "fieldsplit_u_pc_type": "gamg",
+    "fieldsplit_p_ksp_type": "gmres", "fieldsplit_p_ksp_rtol": 1e-2,
+    "fieldsplit_p_pc_type": "bjacobi", "fieldsplit_p_sub_pc_type": "ilu",
+}
+
 
 @dataclass(slots=True)
 class NewtonOptions:
@@ -79,14 +98,15 @@ class NewtonOptions:
     step_test_residual: float = 1e-4
     min_lambda: float = 1e-6
     mumps_workspace_percent: int = 100
+    linear_solver: str = "mumps"     # mumps (LU) | iterative (ITERATIVE_OPTIONS)
     extra_options: dict[str, object] = field(default_factory=dict)
 
     def petsc_options(self) -> dict[str, object]:
+        linear = ITERATIVE_OPTIONS if self.linear_solver == "iterative" else DIRECT_OPTIONS
         return {"snes_type": "newtonls", "snes_linesearch_type": self.line_search,
                 "snes_linesearch_minlambda": self.min_lambda,
                 "snes_max_it": self.max_iterations, "snes_atol": self.atol,
-                "snes_rtol": self.rtol, "ksp_type": "preonly", "pc_type": "lu",
-                "pc_factor_mat_solver_type": "mumps",
+                "snes_rtol": self.rtol, **linear,
                 "mat_mumps_icntl_14": self.mumps_workspace_percent,
                 **self.extra_options}
 
@@ -160,6 +180,7 @@ class StageRecord:
     iterations: int
     residual_norm: float
     load: float | None = None   # position t in [0, 1] of the load path (None: eps walk)
+    linear_iterations: list[int] = field(default_factory=list)   # KSP iterations per Newton step
 
     @property
     def reason_text(self) -> str:
@@ -215,7 +236,10 @@ class ContinuationSolver:
         self.problem = dolfinx.fem.petsc.NonlinearProblem(
             forms.residual, forms.unknowns, bcs=forms.bcs, kind="mpi",
             petsc_options_prefix=self.prefix, petsc_options=self.newton.petsc_options())
+        if self.newton.petsc_options().get("pc_type") == "fieldsplit":
+            self._split_fields()
         self.jacobian_assemblies = 0
+        self._linear_iterations: list[int] = []
         self._wrap_jacobian()
         self._weights = self._unknown_weights()
         self._work = self._weights.duplicate()
@@ -237,6 +261,27 @@ class ContinuationSolver:
             self.jacobian_assemblies += 1
             return assemble(snes_, x, J_, P_, *a, **k)
         snes.setJacobian(counted, J, P, args=args, kargs=kargs)
+
+    def _split_fields(self) -> None:
+        """Name the fields of the monolithic ("mpi") Jacobian for PCFIELDSPLIT: "u" the
+        velocity dofs, "p" the rest (pressure, multiplier). Each rank owns a contiguous
+        range [u, p, lambda] of the vector (dolfinx block layout). dolfinx removes the
+        options it was given once the SNES has read them; the fieldsplit sub-solvers read
+        theirs later, at their set-up, so they are put back under this prefix (``close()``
+        removes them)."""
+        x = self.problem.x
+        start = x.getOwnershipRange()[0]
+        offsets = x.getAttr("_blocks")[0]
+        u_is = PETSc.IS().createStride(offsets[1] - offsets[0], start + offsets[0], 1,
+                                       comm=x.comm)
+        p_is = PETSc.IS().createStride(offsets[-1] - offsets[1], start + offsets[1], 1,
+                                       comm=x.comm)
+        options = PETSc.Options()
+        for key, value in self.newton.petsc_options().items():
+            options[f"{self.prefix}{key}"] = value
+        pc = self.problem.solver.getKSP().getPC()
+        pc.setFieldSplitIS(("u", u_is), ("p", p_is))
+        self.problem.solver.setFromOptions()
 
     def _unknown_weights(self) -> PETSc.Vec:
         """1/scale of each unknown, laid out like the SNES solution vector."""
@@ -281,6 +326,8 @@ class ContinuationSolver:
         return PETSc.SNES.ConvergedReason.ITERATING
 
     def _monitor(self, snes: PETSc.SNES, iteration: int, residual_norm: float) -> None:
+        if iteration > 0:
+            self._linear_iterations.append(snes.getKSP().getIterationNumber())
         if self._on_iteration is not None:
             stage, eps_hat, eps_u_hat = self._current
             self._on_iteration(IterationEvent(stage, eps_hat, eps_u_hat, iteration,
@@ -291,6 +338,7 @@ class ContinuationSolver:
         eps_hat, eps_u_hat = self.forms.regularization
         self._current = (stage, eps_hat, eps_u_hat)
         snes = self.problem.solver
+        self._linear_iterations = []
         self.problem.solve()
         reason = snes.getConvergedReason()
         norm = float(snes.getFunctionNorm())
@@ -300,7 +348,8 @@ class ContinuationSolver:
             # that does not solve the problem (a singular Jacobian): not a convergence
             reason = PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
         return StageRecord(stage, eps_hat, eps_u_hat, reason > 0, reason,
-                           snes.getIterationNumber(), norm)
+                           snes.getIterationNumber(), norm,
+                           linear_iterations=list(self._linear_iterations))
 
     def solve(self, on_iteration: Callable[[IterationEvent], None] | None = None,
               on_stage: Callable[[StageRecord], None] | None = None,

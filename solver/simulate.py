@@ -63,6 +63,7 @@ def newton_options(case: Case) -> NewtonOptions:
     n = case.solver.newton
     return NewtonOptions(line_search=n.linesearch, max_iterations=n.max_iterations,
                          atol=n.atol, rtol=n.rtol, step_tolerance=n.step_tolerance,
+                         linear_solver=case.solver.linear_solver,
                          extra_options=dict(case.solver.petsc_options))
 
 
@@ -178,8 +179,10 @@ def _write_log(path: Path, events: list[IterationEvent]) -> None:
 def newton_summary(result: SolveResult) -> dict[str, Any]:
     return {"stages": [{"stage": s.stage, "eps_hat": s.eps_hat, "eps_u_hat": s.eps_u_hat,
                         "converged": s.converged, "iterations": s.iterations,
+                        "linear_iterations": s.linear_iterations,
                         "reason": s.reason_text} for s in result.stages],
             "iterations_per_stage": result.iterations_per_stage,
+            "linear_iterations_total": result.linear_solves,
             "jacobian_assemblies": result.jacobian_assemblies,
             "residual_evaluations": result.residual_evaluations,
             "final_eps_hat": result.final_eps_hat, "final_eps_u_hat": result.final_eps_u_hat,
