@@ -162,8 +162,9 @@ def failure_diagnosis(case: Case, ref: ChuteReference | None) -> dict[str, Any] 
     posed = any(lo < wall_I < hi for lo, hi in intervals)
     text = (f"1D {ref.branch} branch: inertial number {wall_I:.3g} at the wall, "
             f"{'inside' if posed else 'outside'} the well-posed range "
-            + ", ".join(f"({lo:.3g}, {hi:.3g})" for lo, hi in intervals)
-            + (f"; the law is ill-posed on {ill:.0%} of the shear band" if math.isfinite(ill) else ""))
+            + ", ".join(f"({lo:.3g}, {hi:.3g})" for lo, hi in intervals))
+    if math.isfinite(ill):
+        text += f"; the law is ill-posed on {ill:.0%} of the shear band"
     return {"text": text, "wall_inertial_number_1d": wall_I, "well_posed_intervals": intervals,
             "ill_posed_band_fraction_1d": ill if math.isfinite(ill) else None}
 

@@ -236,7 +236,7 @@ def test_converged_mass_balance(outcomes, name):
 
 @pytest.mark.parametrize("name", [n for n, s in STRESS.items() if s.converges and not s.symmetry])
 def test_full_domain_symmetric(outcomes, name):
-    """Full width: u_y(-x) = u_y(x) on a line through both walls (401 points, x = 0 in the middle)."""
+    """Full width: u_y(-x) = u_y(x) on a line through both walls (x = 0 in the middle)."""
     profile = read_profile(outcomes[name].out / "profile_mid.csv")
     u = profile["u_y"]
     np.testing.assert_allclose(profile["x"], -profile["x"][::-1], atol=1e-12)

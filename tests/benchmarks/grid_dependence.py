@@ -98,7 +98,8 @@ def plot(rows: list[dict], path: Path) -> None:
     ax_b.legend(fontsize=7), ax_b.set_title("dotted: exact 1D")
     ax_e.set_xlabel("wall cell size h / d"), ax_e.set_ylabel("velocity L2 error vs 1D")
     ax_e.legend(fontsize=8)
-    fig.suptitle("fully developed chute, W = 50 d, δ = 25°, ε̂ = 1e-6, mesh not aligned to the yield line")
+    fig.suptitle("fully developed chute, W = 50 d, δ = 25°, ε̂ = 1e-6, "
+                 "mesh not aligned to the yield line")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
