@@ -63,6 +63,7 @@ def newton_options(case: Case) -> NewtonOptions:
     n = case.solver.newton
     return NewtonOptions(line_search=n.linesearch, max_iterations=n.max_iterations,
                          atol=n.atol, rtol=n.rtol, step_tolerance=n.step_tolerance,
+                         linear_solver=case.solver.linear_solver,
                          extra_options=dict(case.solver.petsc_options))
 
 
@@ -152,6 +153,28 @@ def linear_solve_time(solver: ContinuationSolver) -> float:
     return comm.allreduce(elapsed, op=MPI.MAX)
 
 
+def failure_diagnosis(case: Case, ref: ChuteReference | None) -> dict[str, Any] | None:
+    """What the physics says about a failed chute: the 1D solution's inertial number at the
+    wall and in the band, against the Barker-Gray well-posed range (solver.wellposedness)."""
+    if ref is None:
+        return None
+    from solver.wellposedness import ill_posed_fraction, well_posed_intervals
+
+    rheology = case.material.rheology.build()
+    wall_I = float(ref.inertial_number(ref.half_width)[0])
+    band = np.linspace(ref.half_width - ref.band_width, ref.half_width, 201)
+    intervals = well_posed_intervals(rheology)
+    ill = ill_posed_fraction(rheology, ref.inertial_number(band))
+    posed = any(lo < wall_I < hi for lo, hi in intervals)
+    text = (f"1D {ref.branch} branch: inertial number {wall_I:.3g} at the wall, "
+            f"{'inside' if posed else 'outside'} the well-posed range "
+            + ", ".join(f"({lo:.3g}, {hi:.3g})" for lo, hi in intervals))
+    if math.isfinite(ill):
+        text += f"; the law is ill-posed on {ill:.0%} of the shear band"
+    return {"text": text, "wall_inertial_number_1d": wall_I, "well_posed_intervals": intervals,
+            "ill_posed_band_fraction_1d": ill if math.isfinite(ill) else None}
+
+
 def _write_log(path: Path, events: list[IterationEvent]) -> None:
     with path.open("w", newline="") as stream:
         writer = csv.writer(stream)
@@ -163,8 +186,10 @@ def _write_log(path: Path, events: list[IterationEvent]) -> None:
 def newton_summary(result: SolveResult) -> dict[str, Any]:
     return {"stages": [{"stage": s.stage, "eps_hat": s.eps_hat, "eps_u_hat": s.eps_u_hat,
                         "load": s.load, "converged": s.converged, "iterations": s.iterations,
+                        "linear_iterations": s.linear_iterations,
                         "reason": s.reason_text} for s in result.stages],
             "iterations_per_stage": result.iterations_per_stage,
+            "linear_iterations_total": result.linear_solves,
             "jacobian_assemblies": result.jacobian_assemblies,
             "residual_evaluations": result.residual_evaluations,
             "final_eps_hat": result.final_eps_hat, "final_eps_u_hat": result.final_eps_u_hat,
@@ -329,6 +354,7 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
                    "stage_reached": None if reached is None else
                    {"stage": reached.stage, "eps_hat": reached.eps_hat,
                     "snes_reason": reached.reason_text},
+                   "diagnosis": failure_diagnosis(case, chute),
                    "wall_time_s": time.perf_counter() - start,
                    "parameters": case.model_dump(mode="json")}
         folder.fail(summary)
