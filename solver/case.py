@@ -251,7 +251,11 @@ class Newton(_Strict):
 
 
 class SolverOptions(_Strict):
-    element: Literal["taylor_hood"] = _field("taylor_hood", "velocity/pressure pair: P2/P1")
+    element: Literal["taylor_hood", "p1p1"] = _field(
+        "taylor_hood", "velocity/pressure pair: `taylor_hood` P2/P1 (inf-sup stable); `p1p1` "
+        "equal-order P1/P1, about 3x fewer dofs, stabilised by a Brezzi-Pitkaranta term "
+        "0.1 rho h^2/eta grad p . grad q in the mass equation (exact where grad p = 0, O(h) "
+        "otherwise); the velocity error is first order in h larger")
     inertia: bool = _field(True, "keep rho (u.grad)u in the momentum equation")
     nitsche_penalty: Positive = _field(20.0, "gamma_N of the wall penalty gamma_N eta/h_n on u.n "
                                        "(h_n: cell height normal to the wall)")
@@ -263,8 +267,13 @@ class SolverOptions(_Strict):
     regularization: Regularization = _field(Regularization(), "regularization of the rheology")
     continuation: Continuation = _field(Continuation(), "continuation in the regularization")
     newton: Newton = _field(Newton(), "nonlinear solver (PETSc SNES newtonls)")
+    linear_solver: Literal["mumps", "iterative"] = _field(
+        "mumps", "linear solver of each Newton step: `mumps` (LU) or `iterative` (FGMRES with a "
+        "Schur fieldsplit: GAMG on the velocity, ILU-GMRES on the pressure; "
+        "docs/iterative-solver.md); both can be tuned by `petsc_options`")
     petsc_options: dict[str, str | int | float | bool] = _field(
-        {}, "extra PETSc options for the SNES/KSP (default: LU by MUMPS)")
+        {}, "extra PETSc options for the SNES/KSP, without prefix (e.g. `ksp_rtol: 1.0e-10`, "
+        "`fieldsplit_u_pc_type: lu`); they override the linear_solver preset")
     time_limit_s: Positive = _field(3600.0, "wall-time bound of the Newton/continuation walk; "
                                     "past it the run fails (exit 3)", "s")
 

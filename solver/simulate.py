@@ -52,7 +52,7 @@ class Progress:
 
 def form_options(case: Case) -> FormOptions:
     s = case.solver
-    return FormOptions(quadrature_degree=s.quadrature_degree, nitsche_penalty=s.nitsche_penalty,
+    return FormOptions(element=s.element, quadrature_degree=s.quadrature_degree, nitsche_penalty=s.nitsche_penalty,
                        inertia=s.inertia, eps_hat=s.continuation.start,
                        eps_u_hat=s.continuation.start,
                        pressure_floor_hat=s.regularization.pressure_floor,
@@ -63,6 +63,7 @@ def newton_options(case: Case) -> NewtonOptions:
     n = case.solver.newton
     return NewtonOptions(line_search=n.linesearch, max_iterations=n.max_iterations,
                          atol=n.atol, rtol=n.rtol, step_tolerance=n.step_tolerance,
+                         linear_solver=case.solver.linear_solver,
                          extra_options=dict(case.solver.petsc_options))
 
 
@@ -72,6 +73,12 @@ def continuation(case: Case) -> Continuation:
                         first_step=c.step_decades, max_step=c.step_decades,
                         min_step=c.min_step_decades, max_stages=c.max_stages,
                         predictor=c.predictor, time_limit_s=case.solver.time_limit_s)
+
+
+DIRECT_MAX_ITERATIONS = 10
+"""Newton iterations allowed at the final eps from an accurate guess: the regularised 1D
+chute needs 5 (4 and one to confirm the update); one that needs many more is not close,
+and the continuation is cheaper than carrying on."""
 
 
 def mass_flows(forms: GranularForms, scene: Scene) -> tuple[float, float]:
@@ -146,6 +153,28 @@ def linear_solve_time(solver: ContinuationSolver) -> float:
     return comm.allreduce(elapsed, op=MPI.MAX)
 
 
+def failure_diagnosis(case: Case, ref: ChuteReference | None) -> dict[str, Any] | None:
+    """What the physics says about a failed chute: the 1D solution's inertial number at the
+    wall and in the band, against the Barker-Gray well-posed range (solver.wellposedness)."""
+    if ref is None:
+        return None
+    from solver.wellposedness import ill_posed_fraction, well_posed_intervals
+
+    rheology = case.material.rheology.build()
+    wall_I = float(ref.inertial_number(ref.half_width)[0])
+    band = np.linspace(ref.half_width - ref.band_width, ref.half_width, 201)
+    intervals = well_posed_intervals(rheology)
+    ill = ill_posed_fraction(rheology, ref.inertial_number(band))
+    posed = any(lo < wall_I < hi for lo, hi in intervals)
+    text = (f"1D {ref.branch} branch: inertial number {wall_I:.3g} at the wall, "
+            f"{'inside' if posed else 'outside'} the well-posed range "
+            + ", ".join(f"({lo:.3g}, {hi:.3g})" for lo, hi in intervals))
+    if math.isfinite(ill):
+        text += f"; the law is ill-posed on {ill:.0%} of the shear band"
+    return {"text": text, "wall_inertial_number_1d": wall_I, "well_posed_intervals": intervals,
+            "ill_posed_band_fraction_1d": ill if math.isfinite(ill) else None}
+
+
 def _write_log(path: Path, events: list[IterationEvent]) -> None:
     with path.open("w", newline="") as stream:
         writer = csv.writer(stream)
@@ -156,9 +185,11 @@ def _write_log(path: Path, events: list[IterationEvent]) -> None:
 
 def newton_summary(result: SolveResult) -> dict[str, Any]:
     return {"stages": [{"stage": s.stage, "eps_hat": s.eps_hat, "eps_u_hat": s.eps_u_hat,
-                        "converged": s.converged, "iterations": s.iterations,
+                        "load": s.load, "converged": s.converged, "iterations": s.iterations,
+                        "linear_iterations": s.linear_iterations,
                         "reason": s.reason_text} for s in result.stages],
             "iterations_per_stage": result.iterations_per_stage,
+            "linear_iterations_total": result.linear_solves,
             "jacobian_assemblies": result.jacobian_assemblies,
             "residual_evaluations": result.residual_evaluations,
             "final_eps_hat": result.final_eps_hat, "final_eps_u_hat": result.final_eps_u_hat,
@@ -241,8 +272,9 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     follow. Returns the summary and this run's solution (for the next run).
 
     ``warm_start`` is not used (summary ``warm_start.skipped`` says why) by a fully
-    developed chute, whose own guess, the exact 1D solution, is better, nor across a
-    change of geometry or mesh (``WarmStart.fits``)."""
+    developed chute, whose own guess, the regularised 1D solution, is better, nor across a
+    change of geometry or mesh (``WarmStart.fits``). A guess that ``initial_guess`` flags
+    accurate (that one) is tried at the final eps first, by the same fall-back rule."""
     progress = progress or Progress()
     start = time.perf_counter()
     folder = OutputFolder(directory, comm)
@@ -253,8 +285,10 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     say(f"mesh: {scene.domain.num_cells()} cells; boundaries {sorted(scene.boundary_conditions)}")
     forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
                           scene.flow_rate, form_options(case))
-    ref = initial_guess(case, scene, forms)
-    exact_guess = ref is not None and case.geometry.kind == "chute" and case.geometry.fully_developed
+    guess_start = time.perf_counter()
+    accurate = initial_guess(case, scene, forms, chute)
+    guess_time = time.perf_counter() - guess_start
+    exact_guess = chute is not None and case.geometry.fully_developed
     events: list[IterationEvent] = []
 
     def on_iteration(event: IterationEvent) -> None:
@@ -266,7 +300,7 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     solver = ContinuationSolver(forms, newton_options(case), continuation(case))
     warm: dict[str, Any] = {"used": False}
     if warm_start is not None and exact_guess:
-        warm["skipped"] = "the exact 1D guess is better"
+        warm["skipped"] = "the 1D guess is better"
     elif warm_start is not None and not warm_start.fits(case):
         warm["skipped"] = "geometry or mesh changed"
     checkpoint = case.solver.continuation.warm_start_decades
@@ -286,7 +320,16 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
                 say("warm start failed: the case's own guess and the full continuation")
                 forms.restore(own_guess)
                 forms.load_path = own_path
-        if result is None or not result.converged:
+        elif accurate:      # the guess nearly solves the problem at the final eps: start there
+            own_guess = forms.state()
+            schedule = solver.continuation
+            result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
+                                  start_at=schedule.point(schedule.decades),
+                                  max_iterations=DIRECT_MAX_ITERATIONS)
+            if not (result.converged or solver.timed_out):
+                say(f"Newton at the final eps failed ({result.message}): the continuation")
+                forms.restore(own_guess)
+        if result is None or not (result.converged or solver.timed_out):
             walk = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
                                 initial_state_is_limit=exact_guess,
                                 checkpoint_decades=checkpoint)
@@ -296,7 +339,8 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     finally:
         solver.close()
     base = {"newton_iterations": result.total_iterations, "dofs": forms.dofs,
-            "ranks": comm.size, "newton": newton_summary(result), "warm_start": warm}
+            "ranks": comm.size, "initial_guess_time_s": guess_time,
+            "newton": newton_summary(result), "warm_start": warm}
     if result.converged:
         base["linear_solve_time_s"] = one_solve
         base["cost_in_linear_solves"] = result.wall_time_s / one_solve
@@ -310,6 +354,7 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
                    "stage_reached": None if reached is None else
                    {"stage": reached.stage, "eps_hat": reached.eps_hat,
                     "snes_reason": reached.reason_text},
+                   "diagnosis": failure_diagnosis(case, chute),
                    "wall_time_s": time.perf_counter() - start,
                    "parameters": case.model_dump(mode="json")}
         folder.fail(summary)
@@ -324,7 +369,7 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     if forms.multiplier is not None:
         summary["end_normal_stress"] = float(forms.multiplier.x.array[0])
     if exact_guess:
-        summary["chute_vs_1d"] = _chute_check(case, ref, forms, comm)
+        summary["chute_vs_1d"] = _chute_check(case, chute, forms, comm)
     _write_results(case, forms, folder, comm)
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")
