@@ -1,7 +1,7 @@
 """Silo and hopper discharge study (issue 5): runs the series, writes docs/silo/.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python tools/silo_study.py [--runs DIR] [--docs DIR]
-        [--only beverloo,height,mesh,hopper]
+        [--only beverloo,height,mesh,hopper,beverloo_fine]
 
 Every series is a ``granflow sweep`` (``solver.sweep.run_sweep``: each run starts from the
 previous solution) of cases/silo_flat.yaml or cases/hopper.yaml with some keys changed;
@@ -14,6 +14,7 @@ Series (flat silo W = 0.1 m = 100 d, Coulomb walls and floor delta = 25 deg, sur
 
 * ``beverloo``: orifice width D = 6 ... 25 d at H = 0.1 m: Beverloo's C and k, the free
   exponent n of W_dot = A (D - k d)^n, the pure log-log slope;
+* ``beverloo_fine``: the same fits for D = 8 ... 25 d on the finest mesh of ``mesh``;
 * ``height``: fill height H = 0.05 ... 0.3 m at D = 20 d: rate against H; the H = 0.2 m
   run (the case itself) gives the dead-zone figure, the tallest run the wall normal
   stress against Janssen;
@@ -42,14 +43,23 @@ from postprocess.profiles import read_solution
 from postprocess.silo import (beverloo_fit, dead_zone, fit_janssen, janssen_wall_stress,
                               pure_power_law_exponent, shifted_power_law_fit, wall_stresses)
 from solver.case import Case, load_case
-from solver.sweep import SWEEP_CSV, Setting, run_sweep, sweep_cases
+from solver.output import write_atomic
+from solver.sweep import SWEEP_CSV, Setting, csv_text, run_sweep, sweep_cases
 
 ROOT = Path(__file__).resolve().parents[1]
 SILO, HOPPER = ROOT / "cases" / "silo_flat.yaml", ROOT / "cases" / "hopper.yaml"
 ORIFICE_WIDTHS = (0.006, 0.008, 0.010, 0.012, 0.015, 0.020, 0.025)
 HEIGHTS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
 MESHES = ((1.0e-2, 2.5e-3), (5.0e-3, 1.25e-3), (2.5e-3, 6.25e-4))   # (cell, wall cell) [m]
-CHECK_WIDTHS = (0.015,)              # the Beverloo series' outlier, on the finest mesh
+# the Beverloo series again on the finest mesh of the mesh series; smallest width last, so
+# that a study cut short (sweep.csv is rewritten after every run) still has D = 10 ... 25 d
+FINE_ORIFICE_WIDTHS = (0.010, 0.012, 0.015, 0.020, 0.025, 0.008)
+# D = 10 and 8 mm failed there (continuation stalled at eps 4.5e-6 and 2.2e-4): again with
+# a more patient Newton (same final eps, so the same problem), and 18 mm added so that at
+# least 5 widths converge on the finest mesh in any case
+FINE_RETRY_WIDTHS = (0.018, 0.010, 0.008)
+PATIENT = (("solver.newton.max_iterations", (50,)),
+           ("solver.continuation.min_step_decades", (1.0 / 128,)))
 HALF_ANGLES = (22.5, 30.0, 45.0, 60.0, 75.0)   # 15 deg: no convergence at eps 8e-6
 DEAD_ZONE_HEIGHT = 0.2
 FRACTION = 1e-3                      # dead zone: |u| < FRACTION x mean orifice speed
@@ -75,20 +85,27 @@ def sweep(base: Case, path: Path, *settings: tuple[str, tuple[Any, ...]]) -> Ser
 
 
 def series(name: str, cases: Series, runs: Path, rerun: bool) -> list[dict[str, Any]]:
-    """Run a sweep (each case from the previous solution), or read its sweep.csv."""
+    """Run a sweep (each case from the previous solution), or read its sweep.csv (written
+    after every run too, so that a study stopped part way keeps the runs it finished)."""
     folder = runs / name
     if rerun:
         start = time.perf_counter()
-        run_sweep(cases, folder, MPI.COMM_WORLD,
-                  on_run=lambda i, row: print(f"  {name} {row['run']}: {row['status']}, "
-                                              f"{row.get('mass_flow_rate', math.nan):.6g} kg/(m s), "
-                                              f"{row['newton_iterations']} its, "
-                                              f"{row['wall_time_s']:.1f} s", flush=True))
+        done: list[dict[str, Any]] = []
+
+        def on_run(index: int, row: dict[str, Any]) -> None:
+            done.append(row)
+            if MPI.COMM_WORLD.rank == 0:
+                write_atomic(folder / SWEEP_CSV, csv_text(done))
+            print(f"  {name} {row['run']}: {row['status']}, "
+                  f"{row.get('mass_flow_rate', math.nan):.6g} kg/(m s), "
+                  f"{row['newton_iterations']} its, {row['wall_time_s']:.1f} s", flush=True)
+
+        run_sweep(cases, folder, MPI.COMM_WORLD, on_run=on_run)
         print(f"{name}: {time.perf_counter() - start:.0f} s", flush=True)
     with (folder / SWEEP_CSV).open() as stream:
         rows = list(csv.DictReader(stream))
-    FAILED[name] = [f"{row['run']} ({row.get('reason', '')})" for row in rows
-                    if row["status"] != "converged"]
+    FAILED[name] = [f"{row['run']} ({row.get('reason', '')}; {float(row['wall_time_s']):.0f} s)"
+                    for row in rows if row["status"] != "converged"]
     return [row for row in rows if row["status"] == "converged"]
 
 
@@ -128,55 +145,95 @@ def run_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "max_mass_balance_error": float(column(rows, "mass_balance_relative_error").max())}
 
 
-def study_beverloo(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
-    base = variant(SILO, False, geometry={"height": 0.1})
-    cases = sweep(base, SILO, ("geometry.orifice_width", ORIFICE_WIDTHS))
-    rows = series("beverloo", cases, runs, rerun)
+Part = tuple[str, tuple[float, ...], tuple[tuple[str, tuple[Any, ...]], ...]]
+
+
+def beverloo_series(name: str, parts: tuple[Part, ...], mesh: dict[str, float],
+                    runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
+    """Rate against orifice width at H = 0.1 m on one mesh (``mesh``: keys of the case's
+    mesh section changed, {} for the case's own): Beverloo's C and k, the free exponent n of
+    W_dot = A (D - k d)^n, the pure log-log slope; ``docs/<name>.csv``. ``parts``: the
+    sweeps (run folder, widths, other settings) whose converged runs make the series."""
+    base = variant(SILO, False, geometry={"height": 0.1}, mesh=mesh)
+    rows = [row for folder, widths, settings in parts
+            for row in series(folder, sweep(base, SILO, ("geometry.orifice_width", widths),
+                                            *settings), runs, rerun)]
+    rows.sort(key=lambda row: float(row["geometry.orifice_width"]))
     D, W = column(rows, "geometry.orifice_width"), column(rows, "mass_flow_rate")
     rho_b, g, d = bulk_density(base), base.gravity_magnitude, base.material.grain_diameter
     bev = beverloo_fit(D, W, rho_b, g, d)
     free = shifted_power_law_fit(D, W, d)
-    n_pure = pure_power_law_exponent(D, W)
-    beverloo_W = bev.C * rho_b * math.sqrt(g) * (D - bev.k * d) ** 1.5
-    write_csv(docs / "beverloo.csv", {
+    write_csv(docs / f"{name}.csv", {
         "orifice_width_m": D, "mass_flow_rate_kg_per_m_s": W,
         "mass_flow_in_kg_per_m_s": column(rows, "mass_flow_in"),
         "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
-        "beverloo_fit_kg_per_m_s": beverloo_W,
+        "beverloo_fit_kg_per_m_s": bev.C * rho_b * math.sqrt(g) * (D - bev.k * d) ** 1.5,
         "free_power_law_fit_kg_per_m_s": free.A * (D - free.k * d) ** free.n,
         "dofs": column(rows, "dofs"), "newton_iterations": column(rows, "newton_iterations"),
         "wall_time_s": column(rows, "wall_time_s")})
-    figure = Figure(figsize=(10, 4), layout="constrained")
-    left, right = figure.subplots(1, 2)
-    fine = np.linspace(D.min() * 0.9, D.max() * 1.05, 200)
-    left.plot(D / d, W, "o", label="granflow")
-    left.plot(fine / d, bev.C * rho_b * math.sqrt(g) * (fine - bev.k * d) ** 1.5, "-",
-              label=f"Beverloo: C = {bev.C:.3f}, k = {bev.k:.2f}")
-    left.set(xlabel="orifice width D / d", ylabel="discharge rate W [kg/(m s)]")
-    left.legend()
-    right.loglog((D - free.k * d) / d, W, "o", label="granflow vs D - k d")
-    right.loglog((D - free.k * d) / d, free.A * (D - free.k * d) ** free.n, "-",
-                 label=f"W = A (D - k d)^n: n = {free.n:.3f}, k = {free.k:.2f}")
-    right.loglog(D / d, W, "s", mfc="none", label=f"vs D: log-log slope {n_pure:.3f}")
-    right.set(xlabel="width / d", ylabel="W [kg/(m s)]")
-    right.legend(fontsize=8)
-    _save(figure, docs / "beverloo.png")
-    residual = W / (free.A * (D - free.k * d) ** free.n) - 1
-    worst = int(np.argmax(np.abs(residual)))
-    keep = np.arange(len(D)) != worst
-    free_without = shifted_power_law_fit(D[keep], W[keep], d)
-    bev_without = beverloo_fit(D[keep], W[keep], rho_b, g, d)
-    return {"orifice_width_m": D.tolist(), "mass_flow_rate": W.tolist(), "rho_b": rho_b,
-            "worst_point": {"orifice_width_m": float(D[worst]),
-                            "residual_of_free_fit": float(residual[worst]),
-                            "free_power_law_without": {"A": free_without.A, "k": free_without.k,
-                                                       "n": free_without.n,
-                                                       "rms": free_without.rms},
-                            "beverloo_without": {"C": bev_without.C, "k": bev_without.k,
-                                                 "rms": bev_without.rms}},
-            "beverloo": {"C": bev.C, "k": bev.k, "rms": bev.rms},
+    return {"cell_size_m": base.mesh.cell_size, "wall_cell_size_m": base.mesh.wall_cell_size,
+            "orifice_width_m": D.tolist(), "mass_flow_rate": W.tolist(), "rho_b": rho_b,
+            "g": g, "d": d, "beverloo": {"C": bev.C, "k": bev.k, "rms": bev.rms},
             "free_power_law": {"A": free.A, "k": free.k, "n": free.n, "rms": free.rms},
-            "pure_power_law_n": n_pure, **run_summary(rows)}
+            "pure_power_law_n": pure_power_law_exponent(D, W), **run_summary(rows)}
+
+
+def study_beverloo(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
+    """The case's mesh, D = 6 ... 25 d."""
+    return beverloo_series("beverloo", (("beverloo", ORIFICE_WIDTHS, ()),), {}, runs, docs,
+                           rerun)
+
+
+def study_beverloo_fine(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
+    """The finest mesh of the mesh series, D = 8 ... 25 d; the widths that failed again
+    with a more patient Newton."""
+    cell, wall = MESHES[-1]
+    return beverloo_series("beverloo_fine", (("beverloo_fine", FINE_ORIFICE_WIDTHS, ()),
+                                             ("beverloo_fine_retry", FINE_RETRY_WIDTHS,
+                                              PATIENT)),
+                           {"cell_size": cell, "wall_cell_size": wall}, runs, docs, rerun)
+
+
+def compare_beverloo(coarse: dict[str, Any], fine: dict[str, Any]) -> dict[str, Any]:
+    """The case mesh's rates against the finest mesh's at the widths both have, and the case
+    mesh's fits over those widths only (the same range as the fine series)."""
+    D, W = np.array(coarse["orifice_width_m"]), np.array(coarse["mass_flow_rate"])
+    common = np.isin(np.round(D, 9), np.round(fine["orifice_width_m"], 9))
+    W_fine = np.array([W_f for D_f, W_f in zip(fine["orifice_width_m"], fine["mass_flow_rate"])
+                       if np.isclose(D_f, D[common]).any()])
+    bev = beverloo_fit(D[common], W[common], coarse["rho_b"], coarse["g"], coarse["d"])
+    free = shifted_power_law_fit(D[common], W[common], coarse["d"])
+    return {"orifice_width_m": D[common].tolist(),
+            "case_mesh_over_fine_minus_1": (W[common] / W_fine - 1).tolist(),
+            "case_mesh_same_widths": {"beverloo": {"C": bev.C, "k": bev.k, "rms": bev.rms},
+                                      "free_power_law": {"A": free.A, "k": free.k,
+                                                         "n": free.n, "rms": free.rms},
+                                      "pure_power_law_n": pure_power_law_exponent(D[common],
+                                                                                  W[common])}}
+
+
+def plot_beverloo(series_: dict[str, dict[str, Any]], path: Path) -> None:
+    """Rate against width with the Beverloo fits (left), against D - k d with the free
+    power-law fits in log-log axes (right), one colour per mesh."""
+    figure = Figure(figsize=(10, 4.2), layout="constrained")
+    left, right = figure.subplots(1, 2)
+    for (label, r), colour, marker in zip(series_.items(), ("C0", "C1"), ("o", "s")):
+        D, W = np.array(r["orifice_width_m"]), np.array(r["mass_flow_rate"])
+        d, bev, free = r["d"], r["beverloo"], r["free_power_law"]
+        fine = np.linspace(D.min() * 0.9, D.max() * 1.05, 200)
+        scale = r["rho_b"] * math.sqrt(r["g"])
+        left.plot(D / d, W, marker, color=colour, mfc="none", label=label)
+        left.plot(fine / d, bev["C"] * scale * (fine - bev["k"] * d) ** 1.5, "-", color=colour,
+                  label=f"Beverloo: C = {bev['C']:.3f}, k = {bev['k']:.2f}")
+        shifted = D - free["k"] * d
+        right.loglog(shifted / d, W, marker, color=colour, mfc="none", label=label)
+        right.loglog(shifted / d, free["A"] * shifted ** free["n"], "-", color=colour,
+                     label=f"A (D - k d)^n: n = {free['n']:.3f}, k = {free['k']:.2f}")
+    left.set(xlabel="orifice width D / d", ylabel="discharge rate W [kg/(m s)]")
+    left.legend(fontsize=8)
+    right.set(xlabel="(D - k d) / d, k of each free fit", ylabel="W [kg/(m s)]")
+    right.legend(fontsize=8)
+    _save(figure, path)
 
 
 def study_height(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
@@ -298,19 +355,6 @@ def study_mesh(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
             "change_between_finest": float(change[-1]), **run_summary(rows)}
 
 
-def study_check(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
-    """The Beverloo series' worst-fitting width again on the finest mesh of the mesh series:
-    how much of its misfit is discretisation error."""
-    cell, wall = MESHES[-1]
-    base = variant(SILO, False, geometry={"height": 0.1}, mesh={"cell_size": cell,
-                                                                "wall_cell_size": wall})
-    rows = series("check", sweep(base, SILO, ("geometry.orifice_width", CHECK_WIDTHS)), runs,
-                  rerun)
-    return {"orifice_width_m": column(rows, "geometry.orifice_width").tolist(),
-            "mass_flow_rate": column(rows, "mass_flow_rate").tolist(),
-            "dofs": column(rows, "dofs").tolist(), **run_summary(rows)}
-
-
 def study_hopper(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
     cases = sweep(variant(HOPPER, False), HOPPER, ("geometry.half_angle_deg", HALF_ANGLES))
     rows = series("hopper", cases, runs, rerun)
@@ -333,10 +377,33 @@ def readme(results: dict[str, Any]) -> str:
     b, h, m = results["beverloo"], results["height"], results["mesh"]
     z, j = h["dead_zone"], h["janssen"]
     jt, jm = j["tan_delta"], j["mobilised"]
-    bev, free = b["beverloo"], b["free_power_law"]
-    wp, c = b["worst_point"], results["check"]
-    widths = ", ".join(f"{D * 1e3:g}" for D in b["orifice_width_m"])
-    rates = ", ".join(f"{W:.3f}" for W in b["mass_flow_rate"])
+    f, cmp = results["beverloo_fine"], compare_beverloo(b, results["beverloo_fine"])
+    same = cmp["case_mesh_same_widths"]
+    fine_rate = dict(zip(f["orifice_width_m"], f["mass_flow_rate"]))
+    diff = dict(zip(cmp["orifice_width_m"], cmp["case_mesh_over_fine_minus_1"]))
+    bev_rows = "\n".join(
+        f"| {D * 1e3:g} | {W:.3f} | "
+        + (f"{fine_rate[D]:.3f} | {diff[D]:+.2%} |" if D in diff else "- | - |")
+        for D, W in zip(b["orifice_width_m"], b["mass_flow_rate"]))
+    worst_D = max(diff, key=lambda D: abs(diff[D]))
+    worst_diff = abs(diff[worst_D])
+
+    def fit_row(label: str, r: dict[str, Any], widths: list[float]) -> str:
+        bev, free = r["beverloo"], r["free_power_law"]
+        return (f"| {label} | {', '.join(f'{D * 1e3:g}' for D in widths)} | "
+                f"{bev['C']:.3f} | {bev['k']:.2f} | {bev['rms']:.2%} | **{free['n']:.3f}** | "
+                f"{free['k']:.2f} | {free['rms']:.2%} | {r['pure_power_law_n']:.3f} |")
+
+    fit_rows = "\n".join([fit_row("case mesh", b, b["orifice_width_m"]),
+                          fit_row("case mesh, fine series' widths", same,
+                                  cmp["orifice_width_m"]),
+                          fit_row("finest mesh", f, f["orifice_width_m"])])
+    verdict = "inside" if abs(f["free_power_law"]["n"] - 1.5) <= 0.1 else "outside"
+    failed_fine = FAILED.get("beverloo_fine", []) + FAILED.get("beverloo_fine_retry", [])
+    fine_failed = ("Finest-mesh runs that did not converge (left out): "
+                   + "; ".join(failed_fine) + ". Widths in beverloo_fine_retry ran with "
+                   + ", ".join(f"{key} = {values[0]:g}" for key, values in PATIENT)
+                   + " (the same final regularization)." if failed_fine else "")
     heights = ", ".join(f"{H:g}" for H in h["fill_height_m"])
     h_rates = ", ".join(f"{W:.3f}" for W in h["mass_flow_rate"])
     m_rows = "\n".join(f"| {dofs} | {W:.4f} |" for dofs, W in zip(m["dofs"], m["mass_flow_rate"]))
@@ -352,27 +419,41 @@ traction-free orifice, half domain). Discharge rates are per metre of depth, who
 
 ## Beverloo: discharge rate against orifice width
 
-H = 0.1 m, the case's mesh (5 mm bulk, 1.25 mm at walls, floor and orifice, orifice edges
-0.31 mm). D = {widths} mm: W_dot = {rates} kg/(m s) ([beverloo.csv](beverloo.csv),
-[beverloo.png](beverloo.png)).
+H = 0.1 m, on two meshes: the case's (5 mm bulk, 1.25 mm at walls, floor and orifice,
+orifice edges 0.31 mm; [beverloo.csv](beverloo.csv)) and the finest of the mesh study
+below (2.5 / 0.625 / 0.16 mm; [beverloo_fine.csv](beverloo_fine.csv)); both in
+[beverloo.png](beverloo.png). W_dot [kg/(m s)]:
 
-- Beverloo, exponent 3/2, W_dot = C rho_b sqrt(g) (D - k d)^(3/2) with
+| D [mm] | case mesh | finest mesh | case / finest - 1 |
+|---|---|---|---|
+{bev_rows}
+
+Fits, each by `postprocess.silo` (least squares in relative / log residuals):
+
+- Beverloo, exponent 3/2: W_dot = C rho_b sqrt(g) (D - k d)^(3/2) with
   rho_b = rho_p phi_max = {b["rho_b"]:g} kg/m^3 (the bulk away from the orifice is at
-  phi_max; the solid fraction at the orifice is lower, and that dilation is part of C):
-  **C = {bev["C"]:.3f}, k = {bev["k"]:.2f}** (relative rms misfit {bev["rms"]:.2%}).
-- Free exponent, defined as the exponent n of W_dot = A (D - k d)^n with A, k and n all
-  fitted (a power law in the effective width D - k d): **n = {free["n"]:.3f}**
-  (k = {free["k"]:.2f}, rms {free["rms"]:.2%}).
-- A pure power law W_dot ~ D^n (log-log slope, no shift) gives n = {b["pure_power_law_n"]:.3f}:
-  the k d shift steepens the apparent exponent at small D / d; that is why the free fit
-  keeps k.
-- The worst-fitting width, D = {wp["orifice_width_m"] * 1e3:g} mm, lies {wp["residual_of_free_fit"]:+.1%}
-  off the free fit. On the finest mesh of the mesh study it gives
-  {c["mass_flow_rate"][0]:.3f} kg/(m s) against {b["mass_flow_rate"][b["orifice_width_m"].index(wp["orifice_width_m"])]:.3f} on this mesh: its misfit is
-  discretisation error of this mesh at that width (the mesh study below is at D = 20 mm
-  only). Without that width: free exponent **n = {wp["free_power_law_without"]["n"]:.3f}**
-  (k = {wp["free_power_law_without"]["k"]:.2f}, rms {wp["free_power_law_without"]["rms"]:.2%}), Beverloo
-  C = {wp["beverloo_without"]["C"]:.3f}, k = {wp["beverloo_without"]["k"]:.2f} (rms {wp["beverloo_without"]["rms"]:.2%}).
+  phi_max; the solid fraction at the orifice is lower, and that dilation is part of C);
+- free exponent: n of W_dot = A (D - k d)^n with A, k and n all fitted (a power law in
+  the effective width D - k d);
+- pure log-log slope of W_dot ~ D^n (no shift): it folds the k d shift into n and comes
+  out steeper at small D / d; that is why the free fit keeps k.
+
+| series | widths [mm] | C | k (Beverloo) | rms | **free n** | k (free) | rms | log-log slope |
+|---|---|---|---|---|---|---|---|---|
+{fit_rows}
+
+On the widths both meshes have, the case mesh's rate lies {min(abs(v) for v in diff.values()):.1%} to
+{worst_diff:.1%} off the finest mesh's (largest at D = {worst_D * 1e3:g} mm; the mesh study below, at D = 20 mm
+only, had suggested {m["change_between_finest"]:.1%}). Over the same widths the
+free exponent is {same["free_power_law"]["n"]:.3f} on the case mesh against
+{f["free_power_law"]["n"]:.3f} on the finest ({len(cmp["orifice_width_m"])} widths for the 3 parameters
+A, k, n: the case mesh's error at D = {worst_D * 1e3:g} mm alone moves that fit's n and k far),
+and the case mesh's full series (D = 6 ... 25 mm) gives {b["free_power_law"]["n"]:.3f}. The finest mesh is the better resolved of the two and the
+one to quote; its own error is not measured (no finer mesh was run): **C = {f["beverloo"]["C"]:.3f}, k = {f["beverloo"]["k"]:.2f},
+free exponent n = {f["free_power_law"]["n"]:.3f}** (k = {f["free_power_law"]["k"]:.2f}), {verdict} 1.5 +- 0.1.
+There the free power law fits to rms {f["free_power_law"]["rms"]:.2%}, Beverloo's exponent 3/2 to
+{f["beverloo"]["rms"]:.2%}; the widths span only D = {f["orifice_width_m"][0] * 1e3:g} ... {f["orifice_width_m"][-1] * 1e3:g} mm, where k and n trade off.
+{fine_failed}
 
 ## Fill height
 
@@ -380,7 +461,7 @@ D = 20 mm, the case's mesh. H = {heights} m: W_dot = {h_rates} kg/(m s)
 ([height.csv](height.csv), [height.png](height.png)). Spread (max - min)/mean over
 H >= 2W: {h["spread_beyond_2W"]:.2%}; over H >= W: {h["spread_from_W"]:.2%}. Each height has
 its own mesh (same sizes); the scatter is of the size of this mesh's discretisation error
-at a given geometry (the Beverloo outlier above: 3 %), not a trend with H.
+at a given geometry (up to {worst_diff:.0%} in the Beverloo table above), not a trend with H.
 
 ## Stagnant zones (H = {DEAD_ZONE_HEIGHT:g} m, the case)
 
@@ -453,7 +534,7 @@ cases/hopper.yaml (outlet 20 mm, bin 0.1 m, H = 0.2 m, Coulomb walls 25 deg): ha
 
 
 STUDIES = {"beverloo": study_beverloo, "height": study_height, "mesh": study_mesh,
-           "check": study_check, "hopper": study_hopper}
+           "hopper": study_hopper, "beverloo_fine": study_beverloo_fine}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -473,8 +554,13 @@ def main(argv: list[str] | None = None) -> int:
     if set(results) != set(STUDIES):
         print(f"not run yet: {sorted(set(STUDIES) - set(results))}; no README written")
         return 0
+    plot_beverloo({"case mesh": results["beverloo"], "finest mesh": results["beverloo_fine"]},
+                  args.docs / "beverloo.png")
+    text = readme(results)
+    results["beverloo_comparison"] = compare_beverloo(results["beverloo"],
+                                                      results["beverloo_fine"])
     (args.docs / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    (args.docs / "README.md").write_text(readme(results))
+    (args.docs / "README.md").write_text(text)
     return 0
 
 
