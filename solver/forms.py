@@ -62,6 +62,7 @@ import ufl
 from dolfinx import fem
 
 from solver.rheology import PARAMETER_NAMES, Rheology
+from solver.wellposedness import barker_gray_ufl, ill_posed_ufl
 
 class DomainMesh(Protocol):
     """What the forms need from a mesh builder (meshes.DomainMesh satisfies it)."""
@@ -443,7 +444,11 @@ def build_problem(domain: DomainMesh, material: Material,
 
     derived = {"solid_fraction": phi, "inertial_number": inertial_number,
                "shear_rate": shear_rate, "regularized_shear_rate": shear_rate_eps,
-               "viscosity": eta, "friction": friction, "density": rho}
+               "viscosity": eta, "friction": friction, "density": rho,
+               # Barker-Gray criterion of the local mu(I) law at the run's I (ill-posed
+               # where C >= 0), and its 0/1 indicator on the sheared region
+               "barker_gray": barker_gray_ufl(rh, inertial_number, rheology_constants),
+               "ill_posed": ill_posed_ufl(rh, inertial_number, rheology_constants)}
     return GranularForms(mesh=mesh, velocity=u, pressure=p, multiplier=lam, residual=residual,
                          bcs=bcs, constants=c, derived=derived, mass_flux=mass_flux,
                          boundary_conditions=dict(boundary_conditions),

@@ -30,7 +30,8 @@ from solver.runs import chute_reference, reference_summary
 from solver.guess import initial_guess
 from solver.scenes import Scene, build_scene
 
-OUTPUT_FIELDS = ("solid_fraction", "inertial_number", "shear_rate", "viscosity", "friction")
+OUTPUT_FIELDS = ("solid_fraction", "inertial_number", "shear_rate", "viscosity", "friction",
+                 "barker_gray", "ill_posed")
 
 
 class SolveFailed(RuntimeError):
@@ -124,6 +125,30 @@ def _wall_velocity_normal(forms: GranularForms, scene: Scene) -> float:
     local = fem.assemble_scalar(fem.form(ufl.dot(forms.velocity, n) ** 2 * ds))
     length = scene.domain.length("wall")
     return math.sqrt(forms.mesh.comm.allreduce(local) / length)
+
+
+def well_posedness(forms: GranularForms, quadrature_degree: int) -> dict[str, Any]:
+    """Where the local mu(I) law is ill-posed (``solver.wellposedness``), as areas.
+
+    summary.json keys: ``ill_posed_fraction``, the share of the sheared region where
+    C >= 0 (None if nothing is sheared), and ``well_posedness``: ``sheared_area`` (where
+    I > SHEARED_INERTIAL_NUMBER) and ``ill_posed_area``, of the solved domain [m^2], by
+    quadrature of the 0/1 indicators (their edges are resolved to within a cell).
+    """
+    import ufl
+    from dolfinx import fem
+
+    from solver.wellposedness import SHEARED_INERTIAL_NUMBER
+
+    dx = ufl.Measure("dx", domain=forms.mesh, metadata={"quadrature_degree": quadrature_degree})
+    sheared = ufl.conditional(ufl.gt(forms.derived["inertial_number"], SHEARED_INERTIAL_NUMBER),
+                              1.0, 0.0)
+    comm = forms.mesh.comm
+    sheared_area, ill_area = (comm.allreduce(fem.assemble_scalar(fem.form(f * dx)))
+                              for f in (sheared, forms.derived["ill_posed"]))
+    return {"ill_posed_fraction": ill_area / sheared_area if sheared_area > 0 else None,
+            "well_posedness": {"sheared_area": sheared_area, "ill_posed_area": ill_area,
+                               "sheared_inertial_number": SHEARED_INERTIAL_NUMBER}}
 
 
 def linear_solve_time(solver: ContinuationSolver) -> float:
@@ -221,6 +246,7 @@ def run_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
         "mass_balance_relative_error": abs(inflow - outflow) / max(abs(outflow), 1e-300),
         "wall_normal_velocity_rms": _wall_velocity_normal(forms, scene),
     }
+    summary.update(well_posedness(forms, case.solver.quadrature_degree))
     if forms.multiplier is not None:
         summary["end_normal_stress"] = float(forms.multiplier.x.array[0])
     if ref is not None and case.geometry.kind == "chute" and case.geometry.fully_developed:

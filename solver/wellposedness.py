@@ -24,6 +24,10 @@ from scipy.optimize import brentq
 from solver.rheology import Rheology
 
 _LOG_STEP = 1e-3     # step in ln I of the fourth-order difference for nu
+SHEARED_INERTIAL_NUMBER = 1e-4
+"""I above which the material counts as sheared. The jammed core of a regularized run
+has I = d eps sqrt(rho_p/p) ~ 1e-7 (eps_hat = 1e-6), the chutes' bands reach I ~ 0.1:
+the threshold separates the two by three decades either way."""
 
 
 def friction(rheology: Rheology, inertial_number: np.ndarray | float) -> np.ndarray:
@@ -76,6 +80,18 @@ def barker_gray_ufl(rheology: Rheology, inertial_number: Any,
     return expand_derivatives(criterion(mu, nu))
 
 
+def ill_posed_ufl(rheology: Rheology, inertial_number: Any,
+                  constants: dict[str, Any] | None = None) -> Any:
+    """1 where the material is sheared (I > SHEARED_INERTIAL_NUMBER) and C >= 0, else 0
+    (UFL). The jammed core, where the rate-independent limit is ill-posed but nothing
+    flows, counts as 0."""
+    import ufl
+
+    C = barker_gray_ufl(rheology, inertial_number, constants)
+    sheared = ufl.gt(inertial_number, SHEARED_INERTIAL_NUMBER)
+    return ufl.conditional(ufl.And(sheared, ufl.ge(C, 0)), 1.0, 0.0)
+
+
 def well_posed_intervals(rheology: Rheology, I_min: float = 1e-8, I_max: float = 1e3,
                          samples: int = 2001) -> list[tuple[float, float]]:
     """The ranges of I in [I_min, I_max] where C < 0, ends to ~1e-11 relative.
@@ -106,7 +122,7 @@ def well_posed_intervals(rheology: Rheology, I_min: float = 1e-8, I_max: float =
 
 def ill_posed_fraction(rheology: Rheology, inertial_number: np.ndarray,
                        weights: np.ndarray | None = None,
-                       min_inertial_number: float = 1e-4) -> float:
+                       min_inertial_number: float = SHEARED_INERTIAL_NUMBER) -> float:
     """Share of the sheared region where the law is ill-posed (C >= 0).
 
     The sheared region is where I > ``min_inertial_number`` (the jammed core, I -> 0, is
