@@ -30,7 +30,8 @@ from solver.rheology import Rheology
 FIELD_LABELS = {"velocity_magnitude": "speed [m/s]", "solid_fraction": "solid fraction phi",
                 "inertial_number": "inertial number I", "pressure": "pressure [Pa]",
                 "shear_rate": "shear rate [1/s]", "viscosity": "viscosity [Pa s]",
-                "friction": "friction G"}
+                "friction": "friction G", "barker_gray": "Barker-Gray C (ill-posed >= 0)",
+                "ill_posed": "ill-posed (1) / well-posed or jammed (0)"}
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,7 @@ class ProfileCurve:
     scaled_velocity: np.ndarray
     solid_fraction: np.ndarray
     reference: bool = False
+    color: str | None = None
 
 
 def profile_curve(label: str, profile: Profile, half_width: float,
@@ -66,16 +68,21 @@ def reference_curve(label: str, reference: ChuteReference | QuasistaticChute,
 
 
 def plot_profiles(curves: Sequence[ProfileCurve], path: str | Path,
-                  title: str | None = None) -> Path:
-    """Scaled velocity (eq. shearbandw) and solid fraction across the chute, side by side."""
+                  title: str | None = None, xlabel: str = "y / b",
+                  xlim: tuple[float, float] | None = (0.0, 1.0)) -> Path:
+    """Scaled velocity (eq. shearbandw) and solid fraction across the chute, side by side.
+
+    ``xlabel``/``xlim`` describe the curves' ``position`` (y/b by default)."""
     figure = Figure(figsize=(10, 4), layout="constrained")
     velocity_axes, phi_axes = figure.subplots(1, 2, sharex=True)
     for curve in curves:
         style = {"linestyle": "--"} if curve.reference else {"marker": ".", "markersize": 3}
+        if curve.color:
+            style["color"] = curve.color
         velocity_axes.plot(curve.position, curve.scaled_velocity, label=curve.label, **style)
         phi_axes.plot(curve.position, curve.solid_fraction, label=curve.label, **style)
-    velocity_axes.set(xlabel="y / b", ylabel="(u - u_slip) / (u_max - u_slip)", xlim=(0, 1))
-    phi_axes.set(xlabel="y / b", ylabel="solid fraction phi")
+    velocity_axes.set(xlabel=xlabel, ylabel="(u - u_slip) / (u_max - u_slip)", xlim=xlim)
+    phi_axes.set(xlabel=xlabel, ylabel="solid fraction phi")
     velocity_axes.legend()
     if title:
         figure.suptitle(title)
@@ -98,6 +105,36 @@ def plot_band_fit(parameter: Sequence[float], widths: Sequence[float], path: str
     axes.legend()
     _save(figure, path)
     return fit
+
+
+@dataclass(frozen=True)
+class BandCurve:
+    """Band widths against a parameter: markers for runs, a line for a reference."""
+
+    label: str
+    parameter: np.ndarray
+    width: np.ndarray
+    reference: bool = False
+    color: str | None = None
+
+
+def plot_band_widths(curves: Sequence[BandCurve], path: str | Path, xlabel: str,
+                     ylabel: str = "band width [m]",
+                     markers: dict[str, float] | None = None) -> Path:
+    """Band widths of several series against one parameter (paper figs. shearboh,
+    shearbuh); ``markers``: labelled vertical lines (e.g. a threshold flow rate)."""
+    figure = Figure(figsize=(6, 4.5), layout="constrained")
+    axes = figure.subplots()
+    for curve in curves:
+        style = {"linestyle": "--"} if curve.reference else {"marker": "o", "linestyle": "none"}
+        if curve.color:
+            style["color"] = curve.color
+        axes.plot(curve.parameter, curve.width, label=curve.label, **style)
+    for label, x in (markers or {}).items():
+        axes.axvline(x, color="grey", linestyle=":", label=label)
+    axes.set(xlabel=xlabel, ylabel=ylabel)
+    axes.legend(fontsize="small")
+    return _save(figure, path)
 
 
 _PROBE = """

@@ -1,4 +1,4 @@
-"""The `granflow` command line: run, validate, reference.
+"""The `granflow` command line: run, validate, reference, figures.
 
 Exit codes (DESIGN.md §5): 0 converged / valid, 2 invalid input, 3 no convergence.
 """
@@ -83,6 +83,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_figures(args: argparse.Namespace) -> int:
+    import solver.environment  # noqa: F401  (MPI before dolfinx)
+    from postprocess.report import FULL, QUICK, make_report
+    from solver.simulate import SolveFailed
+
+    try:
+        results = make_report(args.out, QUICK if args.quick else FULL, args.runs,
+                              say=lambda text: console.print(text, soft_wrap=True),
+                              reuse=args.reuse)
+    except SolveFailed as err:
+        console.print(f"[red]failed[/red] a run of the report: {err}", soft_wrap=True)
+        return EXIT_FAILED
+    console.print(f"report: {Path(args.out) / 'report.md'} ({len(results['figures'])} figures, "
+                  f"{results['wall_time_s']:.0f} s)")
+    return EXIT_OK
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="granflow", description=__doc__.splitlines()[0])
     sub = top.add_subparsers(dest="command", required=True)
@@ -94,6 +111,15 @@ def parser() -> argparse.ArgumentParser:
         if name != "validate":
             p.add_argument("--out", help="output folder (default: output.dir of the case)")
         p.set_defaults(func=func)
+    text = "run the chute sweeps and the silo, write the paper's figures and report.md"
+    p = sub.add_parser("figures", help=text, description=text)
+    p.add_argument("--out", default="docs/paper", help="report folder (default docs/paper)")
+    p.add_argument("--runs", help="folder of the runs (default results/paper)")
+    p.add_argument("--quick", action="store_true",
+                   help="coarse meshes, three widths and angles, 2 + 2 flow rates, no silo")
+    p.add_argument("--reuse", action="store_true",
+                   help="redraw from the runs already in --runs where their case matches")
+    p.set_defaults(func=cmd_figures)
     return top
 
 
