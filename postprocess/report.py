@@ -76,14 +76,16 @@ class Settings:
     cell_size: float | None = None
     wall_cell_size: float | None = None
     profile_points: int = 1001
-    reference_points: int = 6      # of the 1D curves (each point costs ~1 s)
+    reference_points: int = 6      # 1D points besides the runs' (each costs ~1 s)
+    length: float | None = None    # chute length [m] (fully developed: any)
     silo: bool = True
 
 
 FULL = Settings()
 QUICK = Settings(widths_d=(20.0, 35.0, 50.0), angles_deg=(22.0, 25.0, 28.0),
                  slip_factors=(2.0, 3.0), stuck_factors=(0.4, 0.8), cell_size=2e-3,
-                 wall_cell_size=5e-4, profile_points=401, reference_points=3, silo=False)
+                 wall_cell_size=5e-4, profile_points=401, reference_points=0, length=0.01,
+                 silo=False)
 """Coarse meshes and few points: the tests' sweeps (about a minute); no silo."""
 
 
@@ -155,9 +157,9 @@ def chute_case(base: Case, width_d: float, angle_deg: float, mass_flow_rate: flo
     one profile line across the half width at mid-length."""
     data = base.model_dump(mode="json")
     width = width_d * base.material.grain_diameter
-    length = base.geometry.length
+    length = settings.length or base.geometry.length
     data["name"] = name
-    data["geometry"]["width"] = width
+    data["geometry"].update(width=width, length=length)
     data["walls"] = {"friction_angle_deg": angle_deg}
     data["flow"]["mass_flow_rate"] = mass_flow_rate
     for key in ("cell_size", "wall_cell_size"):
@@ -289,11 +291,16 @@ def _profiles(results: Sequence[ChuteResult], labels: Sequence[str], path: Path,
                          xlim=(0.0, reach))
 
 
-def _reference_band_curves(references: Sequence[tuple[float, ChuteReference]],
+def _reference_band_curves(runs: Sequence[tuple[float, ChuteResult]],
+                           extra: Sequence[tuple[float, ChuteReference]],
                            d: float, with_quasistatic: bool) -> list[BandCurve]:
-    """Dashed lines of the 1D bands (and of the closed form's) over a parameter."""
-    x = np.array([p for p, _ in references])
-    bands = [reference_bands(ref) for _, ref in references]
+    """Dashed lines of the 1D bands (and of the closed form's) over a parameter: the
+    runs' references and ``extra`` ones."""
+    points = sorted([(x, r.reference, r.reference_bands) for x, r in runs]
+                    + [(x, ref, reference_bands(ref)) for x, ref in extra], key=lambda p: p[0])
+    x = np.array([p[0] for p in points])
+    references = [(p[0], p[1]) for p in points]
+    bands = [p[2] for p in points]
     curves = [BandCurve("1D exact: velocity band", x, np.array([b.velocity for b in bands]) / d,
                         reference=True, color="C0"),
               BandCurve("1D exact: solid-fraction band", x,
@@ -359,10 +366,10 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
         by_width, [f"W = {w:g} d" for w in s.widths_d], out / "width_profiles.png",
         f"delta = {s.angle_deg:g} deg, Mdot = {s.flow_factor:g} x threshold").name
     fit = linear_fit([r.width_d for r in by_width], [r.velocity_band / d for r in by_width])
-    widths = np.linspace(min(s.widths_d), max(s.widths_d), s.reference_points)
-    refs = [(w, _exact(base, w * d, s.angle_deg, s.flow_factor)) for w in widths]
+    # (the 1D bands are proportional to W: the runs' references draw the lines)
     figures["width_bands"] = plot_band_widths(
-        _run_band_curves(s.widths_d, by_width, fit) + _reference_band_curves(refs, d, True),
+        _run_band_curves(s.widths_d, by_width, fit)
+        + _reference_band_curves(list(zip(s.widths_d, by_width)), [], d, True),
         out / "width_bands.png", "chute width W / d", "band width / d").name
 
     # fig. shearbuh: band width against delta
@@ -381,8 +388,10 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
                          2 * s.reference_points)
     refs = [(a, _exact(base, s.width_d * d, a, s.flow_factor)) for a in angles]
     figures["angle_bands"] = plot_band_widths(
-        _run_band_curves(s.angles_deg, by_angle) + _reference_band_curves(refs, d, True)
-        + [BandCurve("asymptote b (1 - mu_s / mu_2)", np.array([angles[0], mu_2_deg]),
+        _run_band_curves(s.angles_deg, by_angle)
+        + _reference_band_curves(list(zip(s.angles_deg, by_angle)), refs, d, True)
+        + [BandCurve("asymptote b (1 - mu_s / mu_2)",
+                     np.array([min([*s.angles_deg, *angles]), mu_2_deg]),
                      np.array([asymptote, asymptote]), reference=True, color="C4")],
         out / "angle_bands.png", "wall friction angle delta [deg]", "band width / d").name
 
@@ -401,11 +410,12 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
             group, [f"Mdot = {f:g} x threshold" for f in factors],
             out / f"flow_{name}_profiles.png",
             f"{name} branch: W = {s.width_d:g} d, delta = {s.angle_deg:g} deg").name
-    factors = np.concatenate([np.linspace(0.2, 1.0, s.reference_points), [1.5, 3.0]])
+    factors = np.append(np.linspace(0.2, 1.0, s.reference_points, endpoint=False), 1.0)
     refs = [(f, _exact(base, s.width_d * d, s.angle_deg, f)) for f in factors]
     figures["flow_bands"] = plot_band_widths(
         _run_band_curves(s.stuck_factors + s.slip_factors, stuck + slip)
-        + _reference_band_curves(refs, d, False), out / "flow_bands.png",
+        + _reference_band_curves(list(zip(s.stuck_factors + s.slip_factors, stuck + slip)),
+                                 refs, d, False), out / "flow_bands.png",
         "Mdot / threshold flow rate", "band width / d", markers={"threshold": 1.0}).name
 
     # 2D fields and well-posedness
