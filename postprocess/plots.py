@@ -179,8 +179,10 @@ def _field(grid: Any, name: str) -> np.ndarray:
 
 def plot_fields(source: str | Path | Any, path: str | Path,
                 fields: Sequence[str] = ("velocity_magnitude", "solid_fraction", "inertial_number"),
-                engine: Literal["auto", "pyvista", "matplotlib"] = "auto") -> Path:
-    """Pictures of point fields of a solution.pvd side by side (``velocity_magnitude`` = |u|).
+                engine: Literal["auto", "pyvista", "matplotlib"] = "auto",
+                log_scale: Sequence[str] = ()) -> Path:
+    """Pictures of point fields of a solution.pvd side by side (``velocity_magnitude`` = |u|);
+    the fields named in ``log_scale`` (positive ones) on a logarithmic colour scale.
 
     ``engine="auto"`` renders with pyvista off-screen if ``offscreen_window()`` finds a
     working render window, else with matplotlib.
@@ -192,11 +194,12 @@ def plot_fields(source: str | Path | Any, path: str | Path,
     if engine == "auto":
         engine = "pyvista" if offscreen_window() else "matplotlib"
     if engine == "pyvista":
-        return _plot_fields_pyvista(grid, fields, Path(path))
-    return _plot_fields_matplotlib(grid, fields, Path(path))
+        return _plot_fields_pyvista(grid, fields, Path(path), log_scale)
+    return _plot_fields_matplotlib(grid, fields, Path(path), log_scale)
 
 
-def _plot_fields_pyvista(grid: Any, fields: Sequence[str], path: Path) -> Path:
+def _plot_fields_pyvista(grid: Any, fields: Sequence[str], path: Path,
+                         log_scale: Sequence[str]) -> Path:
     import pyvista as pv
 
     window = offscreen_window()
@@ -209,18 +212,23 @@ def _plot_fields_pyvista(grid: Any, fields: Sequence[str], path: Path) -> Path:
     for column, name in enumerate(fields):
         plotter.subplot(0, column)
         plotter.add_mesh(grid, scalars=name, copy_mesh=True, cmap="viridis", lighting=False,
+                         log_scale=name in log_scale,
                          scalar_bar_args={"title": FIELD_LABELS.get(name, name),
                                           "n_labels": 4, "fmt": "%.3g",
                                           "title_font_size": 16, "label_font_size": 12})
         plotter.view_xy()
-        plotter.reset_camera(bounds=grid.bounds)
+        plotter.camera.tight(padding=0.02, adjust_render_window=False)
+        plotter.camera.zoom(0.8)     # room for the scalar bar below
     path.parent.mkdir(parents=True, exist_ok=True)
     plotter.screenshot(str(path))
     plotter.close()
     return path
 
 
-def _plot_fields_matplotlib(grid: Any, fields: Sequence[str], path: Path) -> Path:
+def _plot_fields_matplotlib(grid: Any, fields: Sequence[str], path: Path,
+                             log_scale: Sequence[str]) -> Path:
+    from matplotlib.colors import LogNorm
+
     surface = grid.extract_surface(nonlinear_subdivision=2, algorithm="dataset_surface")
     surface = surface.triangulate()
     triangulation = Triangulation(surface.points[:, 0], surface.points[:, 1],
@@ -229,7 +237,8 @@ def _plot_fields_matplotlib(grid: Any, fields: Sequence[str], path: Path) -> Pat
     figure = Figure(figsize=(4 * len(fields), height), layout="constrained")
     for axes, name in zip(np.atleast_1d(figure.subplots(1, len(fields))), fields):
         image = axes.tripcolor(triangulation, np.asarray(surface.point_data[name]),
-                               shading="gouraud", cmap="viridis")
+                               shading="gouraud", cmap="viridis",
+                               norm=LogNorm() if name in log_scale else None)
         figure.colorbar(image, ax=axes, orientation="horizontal",
                         label=FIELD_LABELS.get(name, name))
         axes.set(aspect="equal", xlabel="x [m]", ylabel="y [m]")
