@@ -173,58 +173,87 @@ def chute_case(base: Case, width_d: float, angle_deg: float, mass_flow_rate: flo
 
 # --- running the series ------------------------------------------------------------------
 
-@dataclass
-class ChuteSeries:
-    """Runs of the chute, keyed by (W/d, delta, Mdot) so that series share them."""
+def _key(case: Case) -> str:
+    return json.dumps(case.model_dump(mode="json"), sort_keys=True)
 
-    base: Case
-    settings: Settings
+
+@dataclass
+class ReportRuns:
+    """The report's runs. Each series is one ``solver.sweep.run_sweep`` into
+    ``runs/<series>/`` (a folder per run, and sweep.csv); a case that an earlier series
+    solved, or, with ``reuse``, that a converged run anywhere under ``runs`` holds, is
+    not solved again. (Fully developed chutes start from their exact 1D solution, so
+    ``run_sweep`` does not warm-start them.)"""
+
     runs: Path
     say: Callable[[str], None] = print
     reuse: bool = False
-    """take a run from its folder if it converged there with the same case"""
-    results: dict[tuple[float, float, float], ChuteResult] = field(default_factory=dict)
     reused: int = 0
+    solved: dict[str, Path] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.reuse:
+            return
+        for path in sorted(self.runs.glob("**/summary.json")):
+            summary = json.loads(path.read_text())
+            if summary.get("status") == "converged":
+                case = Case.model_validate(summary["parameters"])
+                self.solved.setdefault(_key(case), path.parent)
+        self._earlier = set(self.solved.values())
+
+    def run(self, series: str, cases: Sequence[tuple[dict[str, Any], Case]]) -> list[Path]:
+        """The run folder of each (label values, case); SolveFailed if one fails."""
+        import solver.environment  # noqa: F401  (MPI before dolfinx)
+        from mpi4py import MPI
+
+        from solver.simulate import SolveFailed
+        from solver.sweep import run_sweep
+
+        new = [(combo, case) for combo, case in cases if _key(case) not in self.solved]
+        if self.reuse:
+            self.reused += sum(self.solved.get(_key(c)) in self._earlier for _, c in cases)
+
+        def on_run(index: int, row: dict[str, Any]) -> None:
+            self.say(f"{series} {row['run']}: {row['status']}, {row.get('newton_iterations')} "
+                     f"Newton iterations, {row.get('dofs')} dofs, {row['wall_time_s']:.1f} s")
+
+        if new:
+            rows = run_sweep(list(new), self.runs / series, MPI.COMM_WORLD, on_run=on_run)
+            for (_, case), row in zip(new, rows, strict=True):
+                if row["status"] != "converged":
+                    raise SolveFailed({"status": "failed",
+                                       "reason": f"{case.name}: {row.get('reason')}"})
+                self.solved[_key(case)] = self.runs / series / row["run"]
+        return [self.solved[_key(case)] for _, case in cases]
+
+
+@dataclass
+class ChuteSeries:
+    """Chute runs at (W/d, delta, Mdot / threshold), read back as ChuteResults."""
+
+    base: Case
+    settings: Settings
+    runs: ReportRuns
+    results: dict[str, ChuteResult] = field(default_factory=dict)
 
     def threshold(self, width_d: float, angle_deg: float) -> float:
         return threshold_of(self.base, width_d * self.base.material.grain_diameter, angle_deg)
 
-    def get(self, width_d: float, angle_deg: float, factor: float,
-            threshold_at: tuple[float, float] | None = None) -> ChuteResult:
-        """The run at W/d, delta and Mdot = factor x the threshold of the chute
-        ``threshold_at`` (W/d, delta; default its own), solved if not done yet."""
-        mdot = factor * self.threshold(*(threshold_at or (width_d, angle_deg)))
-        key = (width_d, angle_deg, round(mdot, 9))
-        if key not in self.results:
+    def run(self, series: str, points: Sequence[tuple[float, float, float]],
+            threshold_at: tuple[float, float] | None = None) -> list[ChuteResult]:
+        """Runs at (W/d, delta, factor), Mdot = factor x the threshold flow rate of the
+        chute ``threshold_at`` (W/d, delta; default each run's own)."""
+        cases = []
+        for width_d, angle_deg, factor in points:
+            mdot = factor * self.threshold(*(threshold_at or (width_d, angle_deg)))
             name = f"chute_W{width_d:g}d_delta{angle_deg:g}_M{mdot:.4g}"
-            case = chute_case(self.base, width_d, angle_deg, mdot, self.settings, name)
-            directory = self.runs / name
-            self.results[key] = self._solve(case, directory)
-        return self.results[key]
-
-    def _solve(self, case: Case, directory: Path) -> ChuteResult:
-        self.reused += solve(case, directory, self.reuse, self.say)
-        return chute_result(directory)
-
-
-def solve(case: Case, directory: Path, reuse: bool, say: Callable[[str], None]) -> bool:
-    """Run ``case`` into ``directory``, unless ``reuse`` and the folder already holds a
-    converged run of the same case; True if reused."""
-    if reuse:
-        try:
-            summary = json.loads((directory / "summary.json").read_text())
-        except (OSError, ValueError):
-            summary = {}
-        if summary.get("status") == "converged" and \
-                summary.get("parameters") == case.model_dump(mode="json"):
-            say(f"{case.name}: reused {directory}")
-            return True
-    from solver.simulate import run_case
-
-    summary = run_case(case, directory)
-    say(f"{case.name}: {summary['newton_iterations']} Newton iterations, "
-        f"{summary['dofs']} dofs, {summary['wall_time_s']:.1f} s")
-    return False
+            cases.append(({"W_d": width_d, "delta_deg": angle_deg, "Mdot": float(f"{mdot:.4g}")},
+                          chute_case(self.base, width_d, angle_deg, mdot, self.settings, name)))
+        folders = self.runs.run(series, cases)
+        for (_, case), folder in zip(cases, folders, strict=True):
+            if _key(case) not in self.results:
+                self.results[_key(case)] = chute_result(folder)
+        return [self.results[_key(case)] for _, case in cases]
 
 
 # --- measurements ------------------------------------------------------------------------
@@ -235,7 +264,7 @@ def band_table(results: Sequence[ChuteResult]) -> list[dict[str, Any]]:
     for r in results:
         rb = r.reference_bands
         rows.append({
-            "run": r.directory.name, "width_d": r.width_d, "angle_deg": r.angle_deg, "mass_flow_rate": r.mass_flow_rate,
+            "run": f"{r.directory.parent.name}/{r.directory.name}", "width_d": r.width_d, "angle_deg": r.angle_deg, "mass_flow_rate": r.mass_flow_rate,
             "branch": r.reference.branch, "dofs": r.summary["dofs"],
             "wall_time_s": r.summary["wall_time_s"],
             "velocity_band": r.velocity_band, "velocity_band_1d": rb.velocity,
@@ -356,13 +385,14 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
     runs = Path(runs) if runs is not None else ROOT / "results" / "paper"
     base = load_case(CHUTE_CASE)
     d = base.material.grain_diameter
-    series = ChuteSeries(base, settings, runs, say, reuse)
+    report_runs = ReportRuns(runs, say, reuse)
+    series = ChuteSeries(base, settings, report_runs)
     s = settings
     results: dict[str, Any] = {"settings": asdict(s)}
     figures: dict[str, str] = {}
 
     # fig. shearboh: band width against W
-    by_width = [series.get(w, s.angle_deg, s.flow_factor) for w in s.widths_d]
+    by_width = series.run("width", [(w, s.angle_deg, s.flow_factor) for w in s.widths_d])
     results["width"] = {"runs": band_table(by_width), "fit": width_fit(by_width)}
     figures["width_profiles"] = _profiles(
         by_width, [f"W = {w:g} d" for w in s.widths_d], out / "width_profiles.png",
@@ -375,7 +405,7 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
         out / "width_bands.png", "chute width W / d", "band width / d").name
 
     # fig. shearbuh: band width against delta
-    by_angle = [series.get(s.width_d, a, s.flow_factor) for a in s.angles_deg]
+    by_angle = series.run("angle", [(s.width_d, a, s.flow_factor) for a in s.angles_deg])
     increasing = bool(np.all(np.diff([r.velocity_band for r in by_angle]) > 0))
     rheology = base.material.rheology.build()
     asymptote = 0.5 * s.width_d * (1 - rheology.mu_s / rheology.mu_2)
@@ -400,8 +430,8 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
     # flow-rate independence
     threshold = series.threshold(s.width_d, s.angle_deg)
     chute = (s.width_d, s.angle_deg)
-    slip = [series.get(*chute, f) for f in s.slip_factors]
-    stuck = [series.get(*chute, f) for f in s.stuck_factors]
+    slip = series.run("flow_slip", [(*chute, f) for f in s.slip_factors])
+    stuck = series.run("flow_stuck", [(*chute, f) for f in s.stuck_factors])
     results["flow_rate"] = {
         "threshold_mass_flow_rate": threshold,
         "runs": band_table(stuck + slip),
@@ -421,20 +451,20 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
         "Mdot / threshold flow rate", "band width / d", markers={"threshold": 1.0}).name
 
     # 2D fields and well-posedness
-    figures["chute_fields"] = plot_fields(series.get(*chute, s.flow_factor).directory,
-                                          out / "chute_fields.png", FIELDS,
+    chute_run = series.run("flow_slip", [(*chute, s.flow_factor)])[0]
+    figures["chute_fields"] = plot_fields(chute_run.directory, out / "chute_fields.png", FIELDS,
                                           log_scale=("inertial_number",)).name
     if s.silo:
         silo = load_case(SILO_CASE)
-        series.reused += solve(silo, runs / silo.name, reuse, say)
-        summary = load_run(runs / silo.name).summary
+        silo_run = report_runs.run("silo", [({"case": silo.name}, silo)])[0]
+        summary = load_run(silo_run).summary
         results["silo"] = {k: summary[k] for k in ("mass_flow_rate", "dofs", "wall_time_s",
                                                    "ill_posed_fraction")}
-        figures["silo_fields"] = plot_fields(runs / silo.name, out / "silo_fields.png",
+        figures["silo_fields"] = plot_fields(silo_run, out / "silo_fields.png",
                                              FIELDS, log_scale=("inertial_number",)).name
     results["well_posed_inertial_numbers"] = well_posed_intervals(rheology)
     results["figures"] = figures
-    results["reused_runs"] = series.reused
+    results["reused_runs"] = report_runs.reused
     results["commit"] = _commit()
     results["wall_time_s"] = time.perf_counter() - start
     results["load_average"] = os.getloadavg()

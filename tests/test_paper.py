@@ -97,13 +97,13 @@ def test_ill_posed_fraction_matches_the_1d_solution(report):
     """summary.json's share of the sheared area where C >= 0 against the 1D solution's
     share of its sheared zone (the chute is invariant along its length)."""
     _, runs_dir, results = report
-    names = {row["run"] for key in ("width", "angle", "flow_rate") for row in results[key]["runs"]}
-    assert len(names) == 8
+    folders = {row["run"] for key in ("width", "angle", "flow_rate") for row in results[key]["runs"]}
+    runs = {run.case().name: run for run in map(load_run, (runs_dir / f for f in folders))}
+    assert len(runs) == 8
     # the narrowest band, the lowest and the highest wall friction, a stuck wall
     for name in ("chute_W20d_delta25_M2.13", "chute_W50d_delta22_M1.532",
                  "chute_W50d_delta28_M70.63", "chute_W50d_delta25_M4.209"):
-        assert name in names
-        run = load_run(runs_dir / name)
+        run = runs[name]
         ref = exact(run)
         y = np.linspace(0.0, ref.half_width, 20001)
         expected = ill_posed_fraction(run.case().material.rheology.build(), ref.inertial_number(y))
