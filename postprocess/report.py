@@ -239,13 +239,12 @@ class ChuteSeries:
     def threshold(self, width_d: float, angle_deg: float) -> float:
         return threshold_of(self.base, width_d * self.base.material.grain_diameter, angle_deg)
 
-    def run(self, series: str, points: Sequence[tuple[float, float, float]],
-            threshold_at: tuple[float, float] | None = None) -> list[ChuteResult]:
-        """Runs at (W/d, delta, factor), Mdot = factor x the threshold flow rate of the
-        chute ``threshold_at`` (W/d, delta; default each run's own)."""
+    def run(self, series: str, points: Sequence[tuple[float, float, float]]
+            ) -> list[ChuteResult]:
+        """Runs at (W/d, delta, factor), Mdot = factor x that chute's threshold flow rate."""
         cases = []
         for width_d, angle_deg, factor in points:
-            mdot = factor * self.threshold(*(threshold_at or (width_d, angle_deg)))
+            mdot = factor * self.threshold(width_d, angle_deg)
             name = f"chute_W{width_d:g}d_delta{angle_deg:g}_M{mdot:.4g}"
             cases.append(({"W_d": width_d, "delta_deg": angle_deg, "Mdot": float(f"{mdot:.4g}")},
                           chute_case(self.base, width_d, angle_deg, mdot, self.settings, name)))
@@ -264,7 +263,8 @@ def band_table(results: Sequence[ChuteResult]) -> list[dict[str, Any]]:
     for r in results:
         rb = r.reference_bands
         rows.append({
-            "run": f"{r.directory.parent.name}/{r.directory.name}", "width_d": r.width_d, "angle_deg": r.angle_deg, "mass_flow_rate": r.mass_flow_rate,
+            "run": f"{r.directory.parent.name}/{r.directory.name}", "width_d": r.width_d,
+            "angle_deg": r.angle_deg, "mass_flow_rate": r.mass_flow_rate,
             "branch": r.reference.branch, "dofs": r.summary["dofs"],
             "wall_time_s": r.summary["wall_time_s"],
             "velocity_band": r.velocity_band, "velocity_band_1d": rb.velocity,
@@ -512,6 +512,7 @@ def render(results: dict[str, Any]) -> str:
     angle = results["angle"]
     flow = results["flow_rate"]
     low, high = results["well_posed_inertial_numbers"][0]
+    steps = np.diff([r["velocity_band"] / d for r in angle["runs"]])
     mesh = ("the case file's mesh" if s["cell_size"] is None else
             f"cell size {s['cell_size']:g} m, {s['wall_cell_size']:g} m at the wall")
 
@@ -538,7 +539,8 @@ def render(results: dict[str, Any]) -> str:
         "(phi_max - phi_min); *yielded zone* (1D), b - y_s, where G exceeds mu_s. Flow rates "
         "as multiples of the threshold at which the wall starts to slip.",
         "",
-        f"## Band width against the chute width (fig. 2 of the paper), delta = {s['angle_deg']:g} deg",
+        "## Band width against the chute width (fig. 2 of the paper), "
+        f"delta = {s['angle_deg']:g} deg",
         "",
         f"![profiles]({fig['width_profiles']})",
         "",
@@ -558,10 +560,15 @@ def render(results: dict[str, Any]) -> str:
         "",
         f"![bands]({fig['angle_bands']})",
         "",
-        f"Velocity band increasing with delta: {'yes' if angle['velocity_band_increasing'] else 'NO'}; "
-        f"it approaches the quasistatic asymptote b (1 - mu_s/mu_2) = "
-        f"{angle['quasistatic_asymptote_d']:.2f} d as tan delta -> mu_2 (no Coulomb-slip "
-        "solution beyond).",
+        "Velocity band increasing with delta: "
+        f"{'yes' if angle['velocity_band_increasing'] else 'NO'}, by "
+        + ", ".join(f"{step:.3f}" for step in steps)
+        + " d from one angle to the next (2D)"
+        + (": the growth slows" if np.all(np.diff(steps) < 0) else "")
+        + ". The quasistatic band "
+        f"b (1 - mu_s/tan delta) is bounded by b (1 - mu_s/mu_2) = "
+        f"{angle['quasistatic_asymptote_d']:.2f} d, reached as tan delta -> mu_2 (no "
+        "Coulomb-slip solution beyond).",
         "",
         *_table(angle["runs"], d),
         "",

@@ -97,7 +97,8 @@ def test_ill_posed_fraction_matches_the_1d_solution(report):
     """summary.json's share of the sheared area where C >= 0 against the 1D solution's
     share of its sheared zone (the chute is invariant along its length)."""
     _, runs_dir, results = report
-    folders = {row["run"] for key in ("width", "angle", "flow_rate") for row in results[key]["runs"]}
+    folders = {row["run"] for key in ("width", "angle", "flow_rate")
+               for row in results[key]["runs"]}
     runs = {run.case().name: run for run in map(load_run, (runs_dir / f for f in folders))}
     assert len(runs) == 8
     # the narrowest band, the lowest and the highest wall friction, a stuck wall
