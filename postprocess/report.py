@@ -297,6 +297,25 @@ def width_fit(results: Sequence[ChuteResult]) -> dict[str, Any]:
             "slope_relative_difference": fit_2d.slope / fit_1d.slope - 1}
 
 
+def ill_posed_split(directory: Path, rheology: Any) -> dict[str, float]:
+    """Shares of the sheared area (I > 1e-4) where the law is ill-posed at I below and
+    above its well-posed range, from solution.pvd: point fields averaged over each VTK
+    cell, cell areas as weights (the edges of the regions to within a cell)."""
+    from postprocess.profiles import read_solution
+    from solver.wellposedness import SHEARED_INERTIAL_NUMBER
+
+    (low, high), = well_posed_intervals(rheology)
+    grid = read_solution(directory).point_data_to_cell_data()
+    area = np.asarray(grid.compute_cell_sizes(length=False, volume=False)["Area"])
+    I = np.asarray(grid.cell_data["inertial_number"])
+    ill = np.asarray(grid.cell_data["ill_posed"])
+    sheared = I > SHEARED_INERTIAL_NUMBER
+    total = np.sum(area[sheared])
+    return {"ill_posed_share_low_I": float(np.sum((area * ill)[sheared & (I < low)]) / total),
+            "ill_posed_share_high_I": float(np.sum((area * ill)[sheared & (I > high)]) / total),
+            "sheared_area_share": float(total / np.sum(area))}
+
+
 # --- figures -----------------------------------------------------------------------------
 
 _COLORS = [f"C{k}" for k in range(10)]
@@ -460,6 +479,7 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
         summary = load_run(silo_run).summary
         results["silo"] = {k: summary[k] for k in ("mass_flow_rate", "dofs", "wall_time_s",
                                                    "ill_posed_fraction")}
+        results["silo"].update(ill_posed_split(silo_run, rheology))
         figures["silo_fields"] = plot_fields(silo_run, out / "silo_fields.png",
                                              FIELDS, log_scale=("inertial_number",)).name
     results["well_posed_inertial_numbers"] = well_posed_intervals(rheology)
@@ -607,8 +627,10 @@ def render(results: dict[str, Any]) -> str:
         silo = results["silo"]
         lines += [f"Silo (cases/silo_flat.yaml): discharge {silo['mass_flow_rate']:.4g} kg/(m s), "
                   f"ill-posed fraction of the sheared area {silo['ill_posed_fraction']:.3f}, "
-                  f"{silo['dofs']} dofs, {silo['wall_time_s']:.0f} s: above the orifice's "
-                  "fast-flowing region most of the bin is sheared slowly (I below the "
-                  "well-posed range).", "",
+                  f"{silo['dofs']} dofs, {silo['wall_time_s']:.0f} s. The sheared region "
+                  f"(I > 1e-4) covers {silo['sheared_area_share']:.2f} of the half silo; of it "
+                  f"{silo['ill_posed_share_low_I']:.3f} is ill-posed at I below the well-posed "
+                  f"range and {silo['ill_posed_share_high_I']:.4f} above it (at the orifice), "
+                  "by cell averages of the fields.", "",
                   f"![silo]({fig['silo_fields']})", ""]
     return "\n".join(lines)
