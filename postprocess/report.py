@@ -188,8 +188,9 @@ class ReportRuns:
     runs: Path
     say: Callable[[str], None] = print
     reuse: bool = False
-    reused: int = 0
     solved: dict[str, Path] = field(default_factory=dict)
+    reused: set[Path] = field(default_factory=set)
+    """folders of earlier runs that were taken"""
 
     def __post_init__(self) -> None:
         if not self.reuse:
@@ -211,7 +212,7 @@ class ReportRuns:
 
         new = [(combo, case) for combo, case in cases if _key(case) not in self.solved]
         if self.reuse:
-            self.reused += sum(self.solved.get(_key(c)) in self._earlier for _, c in cases)
+            self.reused |= {self.solved.get(_key(c)) for _, c in cases} & self._earlier
 
         def on_run(index: int, row: dict[str, Any]) -> None:
             self.say(f"{series} {row['run']}: {row['status']}, {row.get('newton_iterations')} "
@@ -484,7 +485,7 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
                                              FIELDS, log_scale=("inertial_number",)).name
     results["well_posed_inertial_numbers"] = well_posed_intervals(rheology)
     results["figures"] = figures
-    results["reused_runs"] = report_runs.reused
+    results["reused_runs"] = len(report_runs.reused)
     results["commit"] = _commit()
     results["wall_time_s"] = time.perf_counter() - start
     results["load_average"] = os.getloadavg()
