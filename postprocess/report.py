@@ -408,7 +408,7 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
     report_runs = ReportRuns(runs, say, reuse)
     series = ChuteSeries(base, settings, report_runs)
     s = settings
-    results: dict[str, Any] = {"settings": asdict(s)}
+    results: dict[str, Any] = {"settings": asdict(s), "commit": _commit()}  # before writing
     figures: dict[str, str] = {}
 
     # fig. shearboh: band width against W
@@ -486,7 +486,6 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
     results["well_posed_inertial_numbers"] = well_posed_intervals(rheology)
     results["figures"] = figures
     results["reused_runs"] = len(report_runs.reused)
-    results["commit"] = _commit()
     results["wall_time_s"] = time.perf_counter() - start
     results["load_average"] = os.getloadavg()
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
