@@ -1,9 +1,10 @@
 """Baseline steady solvers that Newton (``solver.newton``) is measured against.
 
 Both reuse the residual of ``solver.forms`` as it is (the equations are written once)
-and run at a fixed regularisation (the final one of the case) from the forms' current
-state. Each iteration is one residual assembly, one Jacobian assembly, one LU
-factorisation and solve by MUMPS, and the update x <- x - J~^-1 F(x), where J~ is:
+and run at a fixed regularisation (the final one of the case, or walked to it:
+``EpsWalk``) from the forms' current state. Each iteration is one residual assembly, one
+Jacobian assembly, one LU factorisation and solve by MUMPS, and the update
+x <- x - J~^-1 F(x), where J~ is:
 
 * **Picard** (``picard``): the Jacobian of the residual with the viscosity eta, the solid
   fraction phi (so the density rho_p phi) and the advecting velocity of the inertia
@@ -20,8 +21,23 @@ factorisation and solve by MUMPS, and the update x <- x - J~^-1 F(x), where J~ i
   rho_p phi. The first step is CFL-like, dt_0 = cfl h_min / max|u|; then switched
   evolution relaxation (SER, Mulder & van Leer 1985): dt_{n+1} = dt_n R_n / R_{n+1} with
   R the steady residual norm, the growth per step bounded by ``max_growth`` (1: the
-  CFL-like first step is never exceeded). The pressure has no pseudo-time term: it
-  stays the multiplier of the (nearly incompressible) mass equation, solved each step.
+  CFL-like first step is never exceeded). By default the pressure has no pseudo-time
+  term: it stays the multiplier of the (nearly incompressible) mass equation, solved
+  each step. From a jammed plug that march diverges (NaN within ~15 steps at
+  eps_hat = 1e-6, with SER and with fixed steps): the residual grows even as SER cuts dt
+  to 1e-16 s, i.e. the undamped pressure (and phi(p), flat near jamming) drives it.
+  ``sound_speed`` c adds Chorin's artificial compressibility (p - p_old)/(c^2 dt) q to the
+  mass equation, so that small steps damp the pressure too; with c = sqrt(|g| d) the
+  plug no longer diverges (it stalls at dt ~ 1e-5 s instead: docs/benchmarks), and the
+  march from the exact 1D solution still converges to Newton's solution (the term
+  vanishes at steady state, as the inertia does).
+
+Either may walk the regularisation inside the iteration (``EpsWalk``, the
+"pseudo-time + continuation" used in practice): start at a large eps (the case's
+continuation start), lower it by the continuation step each time the steady residual
+has dropped 1e3-fold at the current eps, and only stop at the final eps. Measured
+(docs/benchmarks): from the plug this does not make Picard or pseudo time converge
+within the cap either.
 
 ``newton`` runs Newton's method (exact Jacobian) through the same loop, so that all
 three are timed alike. ``stop()`` decides when an iteration has done its job (the
@@ -95,18 +111,23 @@ def picard_jacobian(forms: GranularForms) -> list[list[ufl.Form]]:
 
 
 def pseudo_time_residual(forms: GranularForms, velocity_old: fem.Function,
-                         time_step: fem.Constant) -> list[ufl.Form]:
-    """``forms.residual`` plus rho_p phi (u - u_old)/dt . v, scaled like the momentum."""
-    momentum = forms.residual[0]
-    v = momentum.arguments()[0]
+                         pressure_old: fem.Function, time_step: fem.Constant,
+                         sound_speed: fem.Constant) -> list[ufl.Form]:
+    """``forms.residual`` plus the pseudo-time terms, each scaled like its equation:
+    rho_p phi (u - u_old)/dt . v on the momentum and the artificial compressibility
+    (p - p_old)/(c^2 dt) q on the mass equation."""
+    momentum, mass = forms.residual[0], forms.residual[1]
+    v, q = momentum.arguments()[0], mass.arguments()[0]
     metadata = momentum.integrals()[0].metadata()
     c = forms.constants
     g_abs = ufl.sqrt(ufl.dot(c["gravity"], c["gravity"]))
-    scale = 1 / (c["grain_density"] * g_abs * c["grain_diameter"] ** 2)
+    d, rho_p = c["grain_diameter"], c["grain_density"]
     rho = forms.derived["density"]
     dx = ufl.Measure("dx", domain=forms.mesh, metadata=metadata)
-    inertia = scale * rho * ufl.dot(forms.velocity - velocity_old, v) / time_step * dx
-    return [momentum + inertia, *forms.residual[1:]]
+    inertia = rho * ufl.dot(forms.velocity - velocity_old, v) / (rho_p * g_abs * d ** 2)
+    compressibility = (forms.pressure - pressure_old) * q / (rho_p * ufl.sqrt(g_abs * d) * d)
+    return [momentum + inertia / time_step * dx,
+            mass + compressibility / (sound_speed ** 2 * time_step) * dx, *forms.residual[2:]]
 
 
 class LinearisedIteration:
@@ -154,22 +175,70 @@ class LinearisedIteration:
         del self.problem
 
 
+@dataclass(slots=True)
+class EpsWalk:
+    """Continuation in the regularisation inside an iteration: start at ``start`` =
+    (eps_hat, eps_u_hat), and each time the steady residual has fallen by ``drop`` since
+    the current eps was set, lower eps by ``step_decades`` (log-linearly, both in
+    proportion, as ``solver.newton.Continuation`` walks) until ``end``. The iteration
+    only counts as done (stop()) at ``end``."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    step_decades: float = 0.5
+    drop: float = 1e-3
+    position: float = 0.0
+    level_norm: float = math.nan
+
+    @property
+    def decades(self) -> float:
+        return math.log10(self.start[0] / self.end[0])
+
+    @property
+    def final(self) -> bool:
+        return self.position >= self.decades
+
+    def point(self) -> tuple[float, float]:
+        t = self.position / self.decades if self.decades > 0 else 1.0
+        return tuple(a * (b / a) ** t for a, b in zip(self.start, self.end))
+
+    def advance(self, norm: float) -> bool:
+        """Record the residual ``norm`` at the current eps; lower eps (True) if it has
+        dropped enough."""
+        if math.isnan(self.level_norm):
+            self.level_norm = norm
+        if self.final or norm > self.drop * self.level_norm:
+            return False
+        self.position = min(self.decades, self.position + self.step_decades)
+        self.level_norm = math.nan
+        return True
+
+
 def _iterate(method: str, iteration: LinearisedIteration, stop: Callable[[], tuple[bool, float]],
              max_iterations: int, time_cap_s: float,
              before_residual: Callable[[], None] | None = None,
-             time_step: Callable[[int, float], float] | None = None) -> BaselineResult:
-    """Run ``iteration`` until stop() is true, the iteration bound or the time cap;
-    ``before_residual()`` and ``time_step(k, residual_norm)`` are pseudo time's hooks."""
-    comm = iteration.forms.mesh.comm
+             time_step: Callable[[int, float], float] | None = None,
+             walk: EpsWalk | None = None) -> BaselineResult:
+    """Run ``iteration`` until stop() is true (at the final eps of ``walk``, if any), the
+    iteration bound or the time cap; ``before_residual()`` and ``time_step(k,
+    residual_norm)`` are pseudo time's hooks."""
+    forms = iteration.forms
+    comm = forms.mesh.comm
     elapsed, history = 0.0, []
     message = f"stopped after {max_iterations} iterations"
     reached = False
+    if walk is not None:
+        forms.set_regularization(*walk.point())
     for k in range(1, max_iterations + 1):
         comm.Barrier()
         start = time.perf_counter()
         if before_residual is not None:
             before_residual()
         norm = iteration.residual_norm()
+        if walk is not None and walk.advance(norm):
+            forms.set_regularization(*walk.point())
+            norm = iteration.residual_norm()
+            walk.advance(norm)
         dt = time_step(k, norm) if time_step is not None else math.nan
         if not math.isfinite(norm):
             message = "the residual is NaN or Inf"
@@ -181,6 +250,7 @@ def _iterate(method: str, iteration: LinearisedIteration, stop: Callable[[], tup
             break
         elapsed += comm.allreduce(time.perf_counter() - start, op=MPI.MAX)
         done, measure = stop()
+        done = done and (walk is None or walk.final)
         history.append(BaselineIteration(k, elapsed, norm, measure, dt))
         if done:
             reached, message = True, "reached the target"
@@ -209,34 +279,42 @@ def newton(forms: GranularForms, stop: Callable[[], tuple[bool, float]],
 
 def picard(forms: GranularForms, stop: Callable[[], tuple[bool, float]],
            newton: NewtonOptions | None = None, max_iterations: int = 100000,
-           time_cap_s: float = 300.0) -> BaselineResult:
-    """Picard iteration (see the module docstring) at the forms' current regularisation."""
+           time_cap_s: float = 300.0, walk: EpsWalk | None = None) -> BaselineResult:
+    """Picard iteration (see the module docstring) at the forms' current regularisation,
+    or along ``walk``."""
     iteration = LinearisedIteration(forms, forms.residual, picard_jacobian(forms), newton)
     try:
-        return _iterate("picard", iteration, stop, max_iterations, time_cap_s)
+        return _iterate("picard", iteration, stop, max_iterations, time_cap_s, walk=walk)
     finally:
         iteration.close()
 
 
 def pseudo_time(forms: GranularForms, stop: Callable[[], tuple[bool, float]],
                 newton: NewtonOptions | None = None, cfl: float = 1.0, max_growth: float = 2.0,
-                max_iterations: int = 100000, time_cap_s: float = 300.0) -> BaselineResult:
-    """Linearised backward-Euler pseudo-time march with SER steps (module docstring)."""
+                sound_speed: float | None = None, max_iterations: int = 100000,
+                time_cap_s: float = 300.0, walk: EpsWalk | None = None) -> BaselineResult:
+    """Linearised backward-Euler pseudo-time march with SER steps (module docstring), at
+    the forms' current regularisation or along ``walk``."""
     velocity_old = fem.Function(forms.velocity.function_space)
+    pressure_old = fem.Function(forms.pressure.function_space)
     time_step = fem.Constant(forms.mesh, PETSc.ScalarType(1.0))
-    iteration = LinearisedIteration(forms, pseudo_time_residual(forms, velocity_old, time_step),
-                                    None, newton)
     mesh, comm = forms.mesh, forms.mesh.comm
+    scale = math.sqrt(float(np.linalg.norm(forms.constants["gravity"].value))
+                      * float(forms.constants["grain_diameter"].value))
+    c = fem.Constant(mesh, PETSc.ScalarType(
+        math.inf if sound_speed is None else sound_speed * scale))
+    iteration = LinearisedIteration(
+        forms, pseudo_time_residual(forms, velocity_old, pressure_old, time_step, c), None,
+        newton)
     cells = np.arange(mesh.topology.index_map(mesh.topology.dim).size_local, dtype=np.int32)
     h_min = comm.allreduce(float(np.min(mesh.h(mesh.topology.dim, cells))), op=MPI.MIN)
     speed = comm.allreduce(float(np.max(np.abs(forms.velocity.x.array))), op=MPI.MAX)
-    scale = math.sqrt(float(np.linalg.norm(forms.constants["gravity"].value))
-                      * float(forms.constants["grain_diameter"].value))
     state = {"dt": cfl * h_min / max(speed, scale), "norm": math.nan}
 
     def start_step() -> None:
-        """u_old <- u: the residual at the step's start is then the steady one."""
+        """u_old, p_old <- u, p: the residual at the step's start is then the steady one."""
         velocity_old.x.array[:] = forms.velocity.x.array
+        pressure_old.x.array[:] = forms.pressure.x.array
 
     def ser(k: int, norm: float) -> float:
         if k > 1 and norm > 0:
@@ -247,6 +325,6 @@ def pseudo_time(forms: GranularForms, stop: Callable[[], tuple[bool, float]],
 
     try:
         return _iterate("pseudo_time", iteration, stop, max_iterations, time_cap_s,
-                        start_step, ser)
+                        start_step, ser, walk)
     finally:
         iteration.close()

@@ -69,3 +69,17 @@ def test_baseline_converges_to_newton(newton, method):
     assert error == pytest.approx(newton_error, rel=1e-2)
     if method == "picard":      # lagged coefficients: linear convergence, not Newton's
         assert result.iterations > 8
+
+
+def test_eps_walk_lowers_eps_log_linearly_to_the_end():
+    """EpsWalk: eps steps down (both in proportion) only after the residual dropped by
+    ``drop`` at the current eps, and ends exactly at ``end``."""
+    walk = baselines.EpsWalk((1e-2, 1e-2), (1e-6, 1e-5), step_decades=1.5, drop=1e-3)
+    assert walk.point() == pytest.approx((1e-2, 1e-2))
+    assert not walk.advance(1.0) and not walk.advance(2e-3)       # 1e3 drop not yet
+    assert walk.advance(1e-3) and not walk.final
+    assert walk.point() == pytest.approx((10 ** -3.5, 10 ** -3.125))   # 1.5 of 4 decades
+    assert not walk.advance(5.0) and walk.advance(1e-3) and walk.advance(10.0) is False
+    assert walk.advance(1e-2) and walk.final
+    assert walk.point() == pytest.approx((1e-6, 1e-5))
+    assert not walk.advance(1e-12)                                # nothing after the end

@@ -1,6 +1,7 @@
 """Work-precision benchmark on the fully developed chute (issue 4), outside the test run.
 
     python -m tests.benchmarks.work_precision [--out docs/benchmarks] [--quick]
+                                              [--no-baselines | --baselines-only]
 
 * Newton grid: ``granflow run``'s pipeline (``solver.simulate.run_case``) on
   cases/chute_fully_developed.yaml over mesh size x wall refinement x element x final
@@ -12,12 +13,13 @@
   fronts. The run's time carries ~1.5 s of mesh, forms and output at every size, so
   its front is the noisier one on a loaded machine.
 * Baselines (``solver.baselines``) on the default case, in one subprocess after its
-  Newton run: Picard and pseudo-time stepping (SER and fixed-CFL steps), each at the
-  case's final regularisation from the same initial state as Newton (the interpolated
-  exact 1D solution), stopped when the velocity on the mid section is within
+  Newton run: Picard and pseudo-time stepping (``BASELINES``), each at the case's final
+  regularisation (or walked to it) from the same initial states as Newton (the
+  pipeline's guess, the interpolated exact 1D solution, a jammed plug:
+  ``baseline_rows``), stopped when the velocity on the mid section is within
   ``TOLERANCE`` x (Newton's error) of Newton's, so that its error against the 1D
   solution equals Newton's to 10 %, or at the time cap. Writes ``baselines.csv`` with
-  time(baseline) / time(Newton solve).
+  time(baseline) / time(fastest Newton from that start).
 
 Times are wall times on a shared machine: each row carries the load average at its start.
 """
@@ -49,8 +51,15 @@ QUICK_GRID = {"cell_size": (2e-3,), "wall_refinement": (1,), "element": ("taylor
 SLIP_EPS_RATIO = 10.0          # slip_eps / shear_rate_eps, as in the case defaults (1e-5 / 1e-6)
 TOLERANCE = 0.1                # baselines stop within 0.1 x Newton's error of Newton's velocity
 PROFILE_POINTS = 401
-BASELINES = {"picard": {}, "pseudo_time_ser": {"cfl": 1.0, "max_growth": 2.0},
-             "pseudo_time_cfl": {"cfl": 1.0, "max_growth": 1.0}}
+BASELINES = {"picard": {}, "picard_continuation": {"walk": True},
+             "pseudo_time_ser": {"cfl": 1.0, "max_growth": 2.0},
+             "pseudo_time_ac": {"cfl": 1.0, "max_growth": 2.0, "sound_speed": 1.0},
+             "pseudo_time_ac_continuation": {"cfl": 1.0, "max_growth": 2.0, "sound_speed": 1.0,
+                                             "walk": True}}
+"""Baseline variants: ``walk`` = the eps continuation inside the iteration
+(``solver.baselines.EpsWalk``, from the case's continuation start), ``sound_speed`` = the
+artificial compressibility of pseudo time, in units of sqrt(|g| d). The walks run from
+the plug only: the other starts are already close to the solution at the final eps."""
 CSV_COLUMNS = ("element", "cell_size", "wall_cell_size", "shear_rate_eps", "slip_eps", "status",
                "dofs", "newton_iterations", "velocity_l2_relative_error",
                "pressure_relative_error", "slip_velocity_error", "solve_time_s", "wall_time_s",
@@ -119,14 +128,28 @@ def plug_state(forms, ref) -> None:
         forms.multiplier.x.array[:] = ref.pressure
 
 
+def exact_state(forms, ref) -> None:
+    """The exact (eps = 0) 1D solution, interpolated: no plug creep, the 1D pressure."""
+    b = ref.half_width
+    forms.velocity.interpolate(lambda x: np.vstack(
+        [np.zeros_like(x[0]), -ref.velocity(np.minimum(np.abs(x[0]), b))]))
+    forms.pressure.x.array[:] = ref.pressure
+    if forms.multiplier is not None:
+        forms.multiplier.x.array[:] = ref.pressure
+
+
 def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[dict[str, Any]]:
-    """Newton and the baselines on ``config`` from two initial states (in this process).
+    """Newton and the baselines on ``config`` from three initial states (in this process).
 
     ``guess``: the run pipeline's initial guess (``solver.guess.initial_guess``); Newton's
     reference solution is the pipeline's run (``run_case``, converged to its tolerances),
     and Newton is timed again through the baselines' loop under their stop test (equal
-    error). ``plug``: ``plug_state``; Newton is the pipeline's continuation
-    (``solver.newton``, converged to its tolerances) from there.
+    error). ``exact``: ``exact_state``; Newton is the pipeline's continuation
+    (``solver.newton``, converged to its tolerances) with the start as its eps = 0 anchor
+    (``initial_state_is_limit``, as the pipeline did before the regularised guess), and
+    plain Newton at the final eps under the stop test. ``plug``: ``plug_state``; Newton is
+    the pipeline's continuation from there. Each start's ratios are to its fastest Newton
+    row that got there.
     """
     import solver.environment  # noqa: F401
     from mpi4py import MPI
@@ -171,7 +194,7 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
         if start == "guess":
             initial_guess(case, scene, forms, ref)
         else:
-            plug_state(forms, ref)
+            (exact_state if start == "exact" else plug_state)(forms, ref)
         return forms
 
     rows.append({"start": "guess", "method": "newton_pipeline", "reached": True,
@@ -181,18 +204,21 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
                  "target_distance": target, "time_cap_s": math.nan,
                  "message": summary["newton"]["message"], "dofs": summary["dofs"],
                  "load_average": os.getloadavg()[0]})
-    for start in ("guess", "plug"):
-        if start == "plug":
+    walk = case.solver.continuation
+    for start in ("guess", "exact", "plug"):
+        if start != "guess":
             load, forms = os.getloadavg()[0], fresh(start)
             with ContinuationSolver(forms, newton_options(case), continuation(case)) as solver:
-                result = solver.solve()
+                result = solver.solve(initial_state_is_limit=start == "exact")
             u = sample([forms.velocity], points, comm)[0][:, 1]
             distance = float(np.sqrt(np.trapezoid((u - profile["u_y"]) ** 2, x))) / speed_norm
             add(start, "newton_continuation", result.converged, result.total_iterations,
                 result.wall_time_s, forms, distance, result.message, load)
-        methods = {"newton": (baselines.newton, {})} if start == "guess" else {}
-        methods.update({name: (baselines.picard if name == "picard" else baselines.pseudo_time,
-                               options) for name, options in BASELINES.items()})
+        methods = {"newton": (baselines.newton, {})} if start != "plug" else {}
+        methods.update({name: (baselines.picard if name.startswith("picard")
+                               else baselines.pseudo_time, options)
+                        for name, options in BASELINES.items()
+                        if start == "plug" or not options.get("walk")})
         for method, (solve, options) in methods.items():
             load, forms = os.getloadavg()[0], fresh(start)
             forms.set_regularization(regularization.shear_rate_eps, regularization.slip_eps)
@@ -202,12 +228,17 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
                 distance = float(np.sqrt(np.trapezoid((u - profile["u_y"]) ** 2, x))) / speed_norm
                 return distance <= target, distance
 
+            if options.get("walk"):
+                options = {**options, "walk": baselines.EpsWalk(
+                    (walk.start, walk.start), (regularization.shear_rate_eps,
+                                               regularization.slip_eps), walk.step_decades)}
             result = solve(forms, stop, newton_options(case), time_cap_s=time_cap_s, **options)
             add(start, method, result.reached, result.iterations, result.solve_time_s, forms,
                 result.measure, result.message, load, time_cap_s)
-    for row in rows:
-        newton_row = next(r for r in rows if r["start"] == row["start"]
-                          and r["method"] in ("newton", "newton_continuation"))
+    for row in rows:     # to the fastest Newton that got there from the same start
+        newton_row = min((r for r in rows if r["start"] == row["start"] and r["reached"]
+                          and r["method"].startswith("newton")),
+                         key=lambda r: r["solve_time_s"])
         row["time_ratio_to_newton"] = row["solve_time_s"] / newton_row["solve_time_s"]
     return rows
 
@@ -306,6 +337,23 @@ def run(out: Path, grid: dict[str, tuple], baseline_config: dict[str, Any] | Non
     """The whole benchmark: grid (one subprocess per point), then the baselines.
     ``warm_up``: first one untimed run per element, so that no timed run compiles forms."""
     out.mkdir(parents=True, exist_ok=True)
+    result = {"rows": [], "fronts": {}, "baselines": []}
+    if grid:
+        result.update(_grid(out, grid, time_cap_s, warm_up, say))
+    if baseline_config is not None:
+        result["baselines"] = _child("baselines", baseline_config, time_cap_s)
+        _write_csv(out / "baselines.csv", result["baselines"], BASELINE_COLUMNS)
+        for row in result["baselines"]:
+            say(f"{row['start']} {row['method']}: {row['linear_solves']} linear solves, "
+                f"{row['solve_time_s']:.1f} s, ratio {row['time_ratio_to_newton']:.2f}, "
+                f"error {row['velocity_l2_relative_error']:.2g}, {row['message']}, "
+                f"load {row['load_average']:.1f}")
+    return result
+
+
+def _grid(out: Path, grid: dict[str, tuple], time_cap_s: float, warm_up: bool, say
+          ) -> dict[str, Any]:
+    """The Newton grid: one subprocess per point; writes the CSV and the plot."""
     configs = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
     for element in grid["element"] if warm_up else ():
         _child("newton", {**configs[0], "element": element}, time_cap_s)
@@ -327,15 +375,7 @@ def run(out: Path, grid: dict[str, tuple], baseline_config: dict[str, Any] | Non
         for i in fronts[key]:
             say(f"  {label(rows[i])}: error {rows[i]['velocity_l2_relative_error']:.3g}, "
                 f"{rows[i][key]:.2f} s")
-    result = {"rows": rows, "fronts": fronts, "baselines": []}
-    if baseline_config is not None:
-        result["baselines"] = _child("baselines", baseline_config, time_cap_s)
-        _write_csv(out / "baselines.csv", result["baselines"], BASELINE_COLUMNS)
-        for row in result["baselines"]:
-            say(f"{row['start']} {row['method']}: {row['linear_solves']} linear solves, "
-                f"{row['solve_time_s']:.1f} s, ratio {row['time_ratio_to_newton']:.2f}, "
-                f"{row['message']}")
-    return result
+    return {"rows": rows, "fronts": fronts}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -343,6 +383,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
     parser.add_argument("--quick", action="store_true", help="tiny grid (smoke test)")
     parser.add_argument("--no-baselines", action="store_true")
+    parser.add_argument("--baselines-only", action="store_true",
+                        help="only the baselines (no Newton grid; leaves work_precision.* alone)")
     parser.add_argument("--time-cap", type=float, default=120.0,
                         help="wall-time cap of each baseline [s]")
     parser.add_argument("--child", nargs=2, metavar=("KIND", "CONFIG"), help=argparse.SUPPRESS)
@@ -354,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
                       else baseline_rows(config, Path(tmp), args.time_cap))
         print(json.dumps(result))
         return 0
-    grid = QUICK_GRID if args.quick else GRID
+    grid = {} if args.baselines_only else QUICK_GRID if args.quick else GRID
     baseline = None if args.no_baselines else {
         "cell_size": 1e-3, "wall_refinement": 4, "element": "taylor_hood", "shear_rate_eps": 1e-6}
     start = time.perf_counter()
