@@ -27,17 +27,29 @@ x <- x - J~^-1 F(x), where J~ is:
   eps_hat = 1e-6, with SER and with fixed steps): the residual grows even as SER cuts dt
   to 1e-16 s, i.e. the undamped pressure (and phi(p), flat near jamming) drives it.
   ``sound_speed`` c adds Chorin's artificial compressibility (p - p_old)/(c^2 dt) q to the
-  mass equation, so that small steps damp the pressure too; with c = sqrt(|g| d) the
-  plug no longer diverges (it stalls at dt ~ 1e-5 s instead: docs/benchmarks), and the
-  march from the exact 1D solution still converges to Newton's solution (the term
-  vanishes at steady state, as the inertia does).
+  mass equation, so that small steps damp the pressure too (the term vanishes at steady
+  state, as the inertia does). Measured (docs/benchmarks/baselines.csv): with
+  c = sqrt(|g| d) the march from the plug no longer ends in NaN but does not converge
+  within the cap either (SER holds dt near 1e-5 s on a coarse mesh while the residual
+  stays put); from the exact 1D solution and the pipeline's guess it converges as fast as
+  without it, but on the coarse chute of tests/test_baselines.py (eps_hat = 1e-3) it
+  drifts away from the regularised 1D guess and stalls (dt ~ 5e-5 s after 1500 steps),
+  where the plain march converges: it is no cure, and not the default.
+  Trials on the coarse mesh with c = 0.1 sqrt(|g| d), with the same term on the
+  flow-rate multiplier, and with rejected steps (dt / 10 when the residual grows 3x)
+  did not converge from the plug either. Our reading (not proved): the creeping plug of
+  the regularised problem sits at I below the Barker-Gray bound (solver.wellposedness),
+  where the time-dependent mu(I) equations are ill-posed, so a march in time through
+  those states is unstable on the grid scale, while Newton solves the steady problem
+  directly.
 
 Either may walk the regularisation inside the iteration (``EpsWalk``, the
 "pseudo-time + continuation" used in practice): start at a large eps (the case's
 continuation start), lower it by the continuation step each time the steady residual
 has dropped 1e3-fold at the current eps, and only stop at the final eps. Measured
-(docs/benchmarks): from the plug this does not make Picard or pseudo time converge
-within the cap either.
+(docs/benchmarks/baselines.csv): from the plug this does not make Picard or pseudo time
+(with the artificial compressibility) reach Newton's error within the cap either; on a
+coarse mesh the pseudo-time march already fails at eps_hat = 1e-2.
 
 ``newton`` runs Newton's method (exact Jacobian) through the same loop, so that all
 three are timed alike. ``stop()`` decides when an iteration has done its job (the
