@@ -14,8 +14,10 @@ What the model gives (and the tolerances below allow for):
   regularisation and keeps the stress state it was loaded with at the top: its vertical
   stress stays below the lateral one (-sigma_yy = 267 Pa against -sigma_xx = 309 Pa at
   mid-chute), i.e. an effective Janssen K = 1/0.78 = 1.28, and the part of the weight the
-  walls do not carry rests on the outlet. The deficit shrinks with the chute length (3.6 %
-  at L = 0.1 m) and vanishes where the core creeps (eps_hat = 1e-2: -0.1 %, l = 20 mm).
+  walls do not carry rests on the outlet. This is an end effect: the deficit of the mean
+  wall pressure at depths L/2 .. 0.9 L is 5.0 %, 1.75 % and 0.83 % for L = 0.1, 0.2 and
+  0.4 m (it halves when L doubles), so the saturation tends to the 1D pressure with the
+  length; it also vanishes where the core creeps (eps_hat = 1e-2: -0.1 %, l = 20 mm).
 * at mid-chute the velocity is the 1D profile to 6e-4 (relative L2); the fully developed
   chute itself matches the 1D solution to ~3e-6, so this is the imprint of that stress
   state (the wall slips 0.3 % faster), not discretisation error.
@@ -39,9 +41,11 @@ ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "cases" / "chute_developing.yaml"
 
 
-def developing_case() -> Case:
+def developing_case(length: float | None = None) -> Case:
     data = load_case(CASE).model_dump(mode="json")
     data["mesh"].update(cell_size=2.0e-3, wall_cell_size=5.0e-4)
+    if length is not None:
+        data["geometry"]["length"] = length
     length, b = data["geometry"]["length"], 0.5 * data["geometry"]["width"]
     data["output"] = {"vtk": False, "profiles": [
         {"name": "wall", "start": [b, 0.0], "end": [b, length], "points": 401},
@@ -55,15 +59,23 @@ def janssen(z, p_sat, length, surcharge):
     return p_sat * (1 - decay) + surcharge * decay
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    case = developing_case()
-    out = tmp_path_factory.mktemp("developing")
+def solve(case: Case, out: Path):
     summary = run_case(case, out)
     wall = read_profile(out / "profile_wall.csv")
     order = np.argsort(case.geometry.length - wall["y"])
     depth = (case.geometry.length - wall["y"])[order]
     return case, summary, out, depth, wall["pressure"][order]
+
+
+def deep_deficit(case: Case, depth: np.ndarray, pressure: np.ndarray) -> float:
+    """1 - (mean wall pressure at depths L/2 .. 0.9 L) / (1D pressure)."""
+    deep = (depth >= 0.5 * case.geometry.length) & (depth <= 0.9 * case.geometry.length)
+    return 1 - float(np.mean(pressure[deep])) / chute_reference(case).pressure
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    return solve(developing_case(), tmp_path_factory.mktemp("developing"))
 
 
 def test_converges(run):
@@ -122,3 +134,18 @@ def test_mid_chute_profile_matches_1d(run):
     phi = ref.solid_fraction(x)
     assert l2(mid["solid_fraction"] - phi) / l2(phi) <= 1e-3
     assert np.max(np.abs(mid["u_x"])) <= 1e-3 * exact.max()
+
+
+def test_saturated_pressure_tends_to_1d_with_length(run, tmp_path):
+    """The deficit of the saturated wall pressure is an end effect (the outlet carries
+    the weight the rigid core's stress state does not put on the walls): doubling the
+    chute to L = 0.4 m halves it (measured 1.75 % -> 0.83 %; 5.0 % at L = 0.1 m), so the
+    saturation tends to the 1D pressure as L grows."""
+    case, _, _, depth, pressure = run
+    deficit = deep_deficit(case, depth, pressure)
+    long_case, summary, _, long_depth, long_pressure = solve(
+        developing_case(2 * case.geometry.length), tmp_path)
+    assert summary["mass_balance_relative_error"] <= 1e-8
+    long_deficit = deep_deficit(long_case, long_depth, long_pressure)
+    assert 0 < long_deficit <= 0.6 * deficit
+    assert long_deficit <= 0.012
