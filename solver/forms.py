@@ -28,7 +28,11 @@ Boundary conditions (one per named boundary of the mesh):
 * ``CoulombWall`` -- eq. (culomb), |tau_w| = tan(delta) sigma_n, by Nitsche's method:
   no penetration u.n = 0 through the consistent normal-stress term and the penalty
   gamma_N eta / h_n; the tangential traction -tan(delta) sigma_n+ u_t / |u_t|_eps_u
-  with sigma_n = -n.sigma.n smooth-floored at 0 (a wall cannot pull).
+  with the Nitsche normal stress sigma_n = -n.sigma.n + gamma_N eta / h_n u.n
+  (Chouly & Hild's friction threshold; = -n.sigma.n for the exact solution, u.n = 0)
+  smooth-floored at 0 (a wall cannot pull). With -n.sigma.n alone the threshold carries
+  the O(h^2) error of the discrete stress on the wall and the velocity L2 rate drops
+  from 3 to 2 (tests/test_mms.py); the penalty part restores 3.1.
 * ``NoSlipWall`` -- u = 0 (Dirichlet).
 * ``Symmetry`` -- the velocity component across an axis-aligned symmetry line is 0
   (Dirichlet), the tangential traction is free.
@@ -430,11 +434,12 @@ def build_problem(domain: DomainMesh, material: Material,
             sigma_nn = ufl.dot(n, ufl.dot(sigma(u, p), n))
             u_n, v_n = ufl.dot(u, n), ufl.dot(v, n)
             u_t, v_t = u - u_n * n, v - v_n * n
-            compressive = smooth_floor(-sigma_nn)                            # sigma_n >= 0
+            penalty = c["nitsche_penalty"] * eta / h_n * u_n
+            compressive = smooth_floor(-sigma_nn + penalty)                  # sigma_n >= 0
             momentum += (
                 -sigma_nn * v_n                                              # consistency
                 - c["nitsche_theta"] * 2 * eta * ufl.dot(n, ufl.dot(ufl.sym(ufl.grad(v)), n)) * u_n
-                + c["nitsche_penalty"] * eta / h_n * u_n * v_n               # penalty
+                + penalty * v_n                                              # penalty
                 + tan_delta * compressive * ufl.dot(u_t, v_t)
                 / ufl.sqrt(ufl.dot(u_t, u_t) + eps_u * eps_u)                # culomb
             ) * ds(tag)

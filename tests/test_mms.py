@@ -18,11 +18,10 @@ Findings the tests pin down (details in the docstrings):
 * the exact solution satisfies the forms' weak form up to quadrature error: the weak
   form is consistent with DESIGN.md §1-2 (test_exact_solution_satisfies_the_forms);
 * Taylor-Hood rates 3 / 2 / 2 (test_taylor_hood_rates);
-* Coulomb wall by Nitsche on a wall inclined at 30 deg: H1 and pressure rates 2, |u.n|
-  on the wall -> 0 at rate ~2.9, but velocity L2 only at rate 2 (not 3): the friction
-  traction tan(delta) sigma_n(u_h, p_h) uses the discrete normal stress, which is
-  O(h^2) accurate; with tan(delta) = 0 (free slip) on the same wall the rate is 3
-  (test_coulomb_wall_inclined, test_coulomb_wall_velocity_l2_is_optimal: xfail);
+* Coulomb wall by Nitsche on a wall inclined at 30 deg: rates 3 / 2 / 2 and |u.n| on
+  the wall -> 0 at rate ~2.9 (test_coulomb_wall_inclined). The friction threshold is
+  the Nitsche normal stress -n.sigma.n + gamma_N eta/h_n u.n; with -n.sigma.n alone
+  (the discrete stress, O(h^2) on the wall) the velocity L2 rate was 2, not 3;
 * an ``Opening`` through which the grains *enter* does not converge: its mass-equation
   term int rho(u_h, p_h) u.n q leaves the density without inflow data, and the errors
   grow under refinement from the inflow edge (test_traction_inflow_opening: xfail).
@@ -142,29 +141,18 @@ def test_coulomb_wall_inclined(coulomb_records):
     """u.n = 0 and the Coulomb law by Nitsche on a wall at 30 deg, with slip everywhere
     along it and sigma_n > 0; gravity stays vertical."""
     records = coulomb_records["coulomb"]
-    for key in ("u_H1", "p_L2"):
+    for key, order in {"u_L2": 3.0, "u_H1": 2.0, "p_L2": 2.0}.items():
         for rate in last_rates(records, key):
-            assert abs(rate - 2.0) < TOLERANCE, (key, mms.rates(records, key))
-    for rate in last_rates(records, "u_L2"):
-        assert rate > 1.85, mms.rates(records, "u_L2")      # 2: see the xfail below
+            assert abs(rate - order) < TOLERANCE, (key, mms.rates(records, key))
     un = [r.errors["un_wall"] for r in records]
     assert all(b < a for a, b in zip(un, un[1:]))
     assert min(last_rates(records, "un_wall")) > 2.5
     assert un[-1] < 1e-7
-    # the Nitsche no-penetration part alone is optimal on the inclined wall
+    # the same wall without friction (the Nitsche no-penetration part alone)
     free = coulomb_records["free_slip"]
     for key, order in {"u_L2": 3.0, "u_H1": 2.0, "p_L2": 2.0}.items():
         for rate in last_rates(free, key):
             assert abs(rate - order) < TOLERANCE, (key, mms.rates(free, key))
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "Coulomb friction tan(delta) sigma_n(u_h, p_h) u_t/|u_t| uses the discrete normal stress "
-    "(P1 pressure, gradient of P2: O(h^2) on the wall): velocity L2 rate 2, not 3. With the "
-    "exact sigma_n in the friction law, or tan(delta) = 0, the rate is 3.1"))
-def test_coulomb_wall_velocity_l2_is_optimal(coulomb_records):
-    for rate in last_rates(coulomb_records["coulomb"], "u_L2"):
-        assert rate > 2.5
 
 
 # -- known limitation: grains entering through a traction Opening ---------------------------
