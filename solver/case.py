@@ -259,6 +259,11 @@ class SolverOptions(_Strict):
     inertia: bool = _field(True, "keep rho (u.grad)u in the momentum equation")
     nitsche_penalty: Positive = _field(20.0, "gamma_N of the wall penalty gamma_N eta/h_n on u.n "
                                        "(h_n: cell height normal to the wall)")
+    friction_threshold: Literal["stress", "nitsche"] = _field(
+        "stress", "sigma_n in the Coulomb wall law: 'stress' = -n.sigma.n; 'nitsche' = "
+        "-n.sigma.n + gamma_N eta/h_n u.n (optimal velocity L2 rate 3 on slip walls, 2 with "
+        "'stress'; at wall inertial numbers far beyond the well-posed range it may converge "
+        "to a stuck wall where 'stress' fails)")
     pressure_stabilization: float = _field(
         10.0, "gamma_p of the continuous-interior-penalty term on the pressure in the mass "
         "equation (damps streamwise pressure stripes of developing flows; 0: pure Galerkin, "

@@ -28,11 +28,14 @@ Boundary conditions (one per named boundary of the mesh):
 * ``CoulombWall`` -- eq. (culomb), |tau_w| = tan(delta) sigma_n, by Nitsche's method:
   no penetration u.n = 0 through the consistent normal-stress term and the penalty
   gamma_N eta / h_n; the tangential traction -tan(delta) sigma_n+ u_t / |u_t|_eps_u
-  with the Nitsche normal stress sigma_n = -n.sigma.n + gamma_N eta / h_n u.n
-  (Chouly & Hild's friction threshold; = -n.sigma.n for the exact solution, u.n = 0)
-  smooth-floored at 0 (a wall cannot pull). With -n.sigma.n alone the threshold carries
-  the O(h^2) error of the discrete stress on the wall and the velocity L2 rate drops
-  from 3 to 2 (tests/test_mms.py); the penalty part restores 3.1.
+  with sigma_n smooth-floored at 0 (a wall cannot pull): ``friction_threshold``
+  "stress", sigma_n = -n.sigma.n (default), or "nitsche", the Nitsche normal stress
+  -n.sigma.n + gamma_N eta / h_n u.n (Chouly, Hild & Renard's friction threshold; both
+  equal -n.sigma.n for the exact solution, u.n = 0). With "stress" the threshold carries
+  the O(h^2) error of the discrete stress on the wall and the velocity L2 rate is 2, not
+  3; "nitsche" restores 3.1 (tests/test_mms.py). It is not the default because at the
+  edge of the model (chute at delta = 32 deg, wall I = 3.6) it converges to a stuck-wall
+  state far from the 1D slip solution where "stress" fails (exit 3).
 * ``NoSlipWall`` -- u = 0 (Dirichlet).
 * ``Symmetry`` -- the velocity component across an axis-aligned symmetry line is 0
   (Dirichlet), the tangential traction is free.
@@ -148,6 +151,8 @@ class FormOptions:
         the wall facet, right on anisotropic wall-refined cells).
     nitsche_theta: 0 incomplete (default), 1 symmetric, -1 skew-symmetric adjoint term
         (viscous part); a fem.Constant, switch at run time.
+    friction_threshold: sigma_n in the Coulomb law, "stress" (-n.sigma.n) or "nitsche"
+        (-n.sigma.n + gamma_N eta/h_n u.n); see the module docstring.
     inertia: include rho (grad u) u (a fem.Constant 0/1).
     eps_hat, eps_u_hat: initial regularisation (the Newton driver changes them).
     pressure_floor_hat: p_floor / (rho_p |g| d).
@@ -167,6 +172,7 @@ class FormOptions:
     quadrature_degree: int = 6
     nitsche_penalty: float = 20.0
     nitsche_theta: float = 0.0
+    friction_threshold: str = "stress"
     inertia: bool = True
     eps_hat: float = 1e-2
     eps_u_hat: float = 1e-2
@@ -335,6 +341,8 @@ def build_problem(domain: DomainMesh, material: Material,
     if with_multiplier != (flow_rate is not None):
         raise ValueError("an Opening with flow_rate_multiplier needs a FlowRate, and back")
 
+    if options.friction_threshold not in ("stress", "nitsche"):
+        raise ValueError(f"friction_threshold {options.friction_threshold!r}: stress or nitsche")
     if options.element not in ELEMENTS:
         raise ValueError(f"element {options.element!r} is not one of {sorted(ELEMENTS)}")
 
@@ -435,7 +443,8 @@ def build_problem(domain: DomainMesh, material: Material,
             u_n, v_n = ufl.dot(u, n), ufl.dot(v, n)
             u_t, v_t = u - u_n * n, v - v_n * n
             penalty = c["nitsche_penalty"] * eta / h_n * u_n
-            compressive = smooth_floor(-sigma_nn + penalty)                  # sigma_n >= 0
+            threshold = -sigma_nn + (penalty if options.friction_threshold == "nitsche" else 0)
+            compressive = smooth_floor(threshold)                            # sigma_n >= 0
             momentum += (
                 -sigma_nn * v_n                                              # consistency
                 - c["nitsche_theta"] * 2 * eta * ufl.dot(n, ufl.dot(ufl.sym(ufl.grad(v)), n)) * u_n

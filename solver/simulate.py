@@ -54,6 +54,7 @@ class Progress:
 def form_options(case: Case) -> FormOptions:
     s = case.solver
     return FormOptions(element=s.element, quadrature_degree=s.quadrature_degree, nitsche_penalty=s.nitsche_penalty,
+                       friction_threshold=s.friction_threshold,
                        inertia=s.inertia, eps_hat=s.continuation.start,
                        eps_u_hat=s.continuation.start,
                        pressure_floor_hat=s.regularization.pressure_floor,

@@ -19,9 +19,10 @@ Findings the tests pin down (details in the docstrings):
   form is consistent with DESIGN.md §1-2 (test_exact_solution_satisfies_the_forms);
 * Taylor-Hood rates 3 / 2 / 2 (test_taylor_hood_rates);
 * Coulomb wall by Nitsche on a wall inclined at 30 deg: rates 3 / 2 / 2 and |u.n| on
-  the wall -> 0 at rate ~2.9 (test_coulomb_wall_inclined). The friction threshold is
-  the Nitsche normal stress -n.sigma.n + gamma_N eta/h_n u.n; with -n.sigma.n alone
-  (the discrete stress, O(h^2) on the wall) the velocity L2 rate was 2, not 3;
+  the wall -> 0 at rate ~2.9 with the Nitsche normal stress -n.sigma.n + gamma_N
+  eta/h_n u.n as friction threshold (solver.friction_threshold: nitsche); with the
+  default -n.sigma.n (the discrete stress, O(h^2) on the wall) the velocity L2 rate is
+  2, H1 and pressure 2 (test_coulomb_wall_inclined);
 * an ``Opening`` through which the grains *enter* does not converge: its mass-equation
   term int rho(u_h, p_h) u.n q leaves the density without inflow data, and the errors
   grow under refinement from the inflow edge (test_traction_inflow_opening: xfail).
@@ -29,6 +30,7 @@ Findings the tests pin down (details in the docstrings):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
@@ -57,13 +59,14 @@ def domain(cells_per_side: int, angle_deg: float):
 
 
 def study(kinds: dict[str, str], angle_deg: float, refinements=REFINEMENTS,
-          variants: dict[str, float] | None = None) -> dict[str, list[mms.Record]]:
+          variants: dict[str, float] | None = None, options: gf.FormOptions = OPTIONS
+          ) -> dict[str, list[mms.Record]]:
     """Records per mesh; ``variants`` maps a name to tan(delta) of the Coulomb wall
     (the same compiled forms are re-solved with the constant changed)."""
     variants = variants or {"": None}
     records: dict[str, list[mms.Record]] = {name: [] for name in variants}
     for cells in refinements:
-        problem = mms.build(domain(cells, angle_deg), SOLUTION, angle_deg, kinds, OPTIONS,
+        problem = mms.build(domain(cells, angle_deg), SOLUTION, angle_deg, kinds, options,
                             friction_angle_deg=FRICTION_ANGLE_DEG)
         for name, tan_delta in variants.items():
             if tan_delta is not None:
@@ -130,10 +133,15 @@ def test_taylor_hood_rates(bulk_records):
 @pytest.fixture(scope="module")
 def coulomb_records() -> dict[str, list[mms.Record]]:
     tan_delta = math.tan(math.radians(FRICTION_ANGLE_DEG))
-    records = study(COULOMB, WALL_ANGLE_DEG, variants={"coulomb": tan_delta, "free_slip": 0.0})
+    records = study(COULOMB, WALL_ANGLE_DEG, variants={"coulomb": tan_delta, "free_slip": 0.0},
+                    options=dataclasses.replace(OPTIONS, friction_threshold="nitsche"))
+    records["stress_threshold"] = study(COULOMB, WALL_ANGLE_DEG,
+                                        variants={"": tan_delta})[""]
     report(f"MMS Coulomb wall inclined at {WALL_ANGLE_DEG:g} deg, tan(delta) = {tan_delta:.3f}",
            records["coulomb"])
     report("MMS same wall, free slip (tan(delta) = 0)", records["free_slip"])
+    report("MMS same wall, friction threshold -n.sigma.n (solver.friction_threshold: stress)",
+           records["stress_threshold"])
     return records
 
 
@@ -148,6 +156,14 @@ def test_coulomb_wall_inclined(coulomb_records):
     assert all(b < a for a, b in zip(un, un[1:]))
     assert min(last_rates(records, "un_wall")) > 2.5
     assert un[-1] < 1e-7
+    # the default threshold -n.sigma.n: the discrete stress's O(h^2) error on the wall
+    # costs the velocity L2 rate one order (measured 1.96); H1 and pressure stay optimal
+    stress = coulomb_records["stress_threshold"]
+    for rate in last_rates(stress, "u_L2"):
+        assert abs(rate - 2.0) < TOLERANCE, mms.rates(stress, "u_L2")
+    for key in ("u_H1", "p_L2"):
+        for rate in last_rates(stress, key):
+            assert abs(rate - 2.0) < TOLERANCE, (key, mms.rates(stress, key))
     # the same wall without friction (the Nitsche no-penetration part alone)
     free = coulomb_records["free_slip"]
     for key, order in {"u_L2": 3.0, "u_H1": 2.0, "p_L2": 2.0}.items():
