@@ -33,3 +33,5 @@ output:
 solver:
   regularization:
     pressure_floor: 1.0       # p_floor = rho_p g d: sqrt(p) stays finite along the free orifice
+                              # (not converged in it: at 0.1-0.3 the rate is ~15 % lower,
+                              #  docs/silo/pressure_floor/README.md)
