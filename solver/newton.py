@@ -419,10 +419,8 @@ class ContinuationSolver:
             walks[0], stages, on_stage, initial_state_is_limit, counts)
         if target_reached and load_path is not None:
             target_reached, message, failure = self._walk_load(load_path, stages, on_stage,
-                                                               len(stages))
+                                                               counts)
             last_failure = failure if failure is not None else last_failure
-            counts[0] += self._load_counts[0]
-            counts[1] += self._load_counts[1]
             if target_reached and len(walks) == 2:
                 self._checkpoint_from = None if checkpoint_decades is None \
                     else walks[1].decades - checkpoint_decades
@@ -530,12 +528,13 @@ class ContinuationSolver:
         return [first, second]
 
     def _walk_load(self, path, stages: list[StageRecord],
-                   on_stage: Callable[[StageRecord], None] | None, first_stage: int
+                   on_stage: Callable[[StageRecord], None] | None, counts: list[int]
                    ) -> tuple[bool, str, int | None]:
-        """Walk the load path t = 0 -> 1 at the current regularisation."""
+        """Walk the load path t = 0 -> 1 at the current regularisation (stages numbered
+        after ``stages``)."""
         snes = self.problem.solver
         schedule = self.continuation
-        self._load_counts = [0, 0]
+        first_stage = len(stages)
         t, step = 0.0, path.first_step
         history: list[tuple[float, list]] = [(0.0, self.forms.state())]
         failure: int | None = None
@@ -548,8 +547,8 @@ class ContinuationSolver:
                 self._extrapolate(history, trial)
             record = self.solve_once(first_stage + k)
             record.load = trial
-            self._load_counts[0] += snes.getLinearSolveIterations()
-            self._load_counts[1] += snes.getFunctionEvaluations()
+            counts[0] += snes.getLinearSolveIterations()
+            counts[1] += snes.getFunctionEvaluations()
             stages.append(record)
             if on_stage is not None:
                 on_stage(record)

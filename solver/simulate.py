@@ -244,13 +244,11 @@ class WarmStart:
         from dolfinx import fem
 
         eps_hat, eps_u_hat, state = solver.checkpoint or (*forms.regularization, forms.state())
-        copies = []
-        for f, values in zip(forms.unknowns, state, strict=False):
-            copy = fem.Function(f.function_space)
-            copy.x.array[:] = values
-            copies.append(copy)
+        velocity, pressure = (fem.Function(f.function_space)
+                              for f in (forms.velocity, forms.pressure))
+        velocity.x.array[:], pressure.x.array[:] = state[0], state[1]
         multiplier = None if forms.multiplier is None else float(state[2][0])
-        return cls(copies[0], copies[1], multiplier, (eps_hat, eps_u_hat), _domain_keys(case))
+        return cls(velocity, pressure, multiplier, (eps_hat, eps_u_hat), _domain_keys(case))
 
     def fits(self, case: Case) -> bool:
         """Same geometry and mesh. Across a change of geometry the previous solution is no
@@ -329,32 +327,32 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
         warm["skipped"] = "the 1D guess is better"
     elif warm_start is not None and not warm_start.fits(case):
         warm["skipped"] = "geometry or mesh changed"
+    use_warm_start = warm_start is not None and "skipped" not in warm
     checkpoint = case.solver.continuation.warm_start_decades
     try:
         result = None
-        if warm_start is not None and "skipped" not in warm:
-            own_guess, own_path = forms.state(), forms.load_path
+        first_try: dict[str, Any] | None = None     # solve() arguments of a shortcut attempt
+        own_guess, own_path = forms.state(), forms.load_path
+        if use_warm_start:
             warm["covered_fraction"] = warm_start.apply(forms, comm)
             forms.load_path = None
             say(f"warm start from the previous solution at eps_hat = "
                 f"{warm_start.regularization[0]:.3g}")
+            first_try = {"start_at": warm_start.regularization}
+        elif accurate:      # the guess nearly solves the problem at the final eps: start there
+            schedule = solver.continuation
+            first_try = {"start_at": schedule.point(schedule.decades),
+                         "max_iterations": DIRECT_MAX_ITERATIONS}
+        if first_try is not None:
             result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
-                                  start_at=warm_start.regularization,
-                                  checkpoint_decades=checkpoint)
-            warm.update(used=True, converged=result.converged)
+                                  checkpoint_decades=checkpoint, **first_try)
+            if use_warm_start:
+                warm.update(used=True, converged=result.converged)
             if not result.converged:
-                say("warm start failed: the case's own guess and the full continuation")
+                say(f"the shortcut failed ({result.message}): the case's own guess and the "
+                    "full continuation")
                 forms.restore(own_guess)
                 forms.load_path = own_path
-        elif accurate:      # the guess nearly solves the problem at the final eps: start there
-            own_guess = forms.state()
-            schedule = solver.continuation
-            result = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
-                                  start_at=schedule.point(schedule.decades),
-                                  max_iterations=DIRECT_MAX_ITERATIONS)
-            if not (result.converged or solver.timed_out):
-                say(f"Newton at the final eps failed ({result.message}): the continuation")
-                forms.restore(own_guess)
         if result is None or not (result.converged or solver.timed_out):
             walk = solver.solve(on_iteration=on_iteration, on_stage=progress.on_stage,
                                 initial_state_is_limit=exact_guess,
