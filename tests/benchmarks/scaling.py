@@ -4,7 +4,8 @@ Not part of the test run. The fully developed chute of cases/chute_fully_develop
 (W = 50 d, delta = 25 deg), 0.01 m long, with every mesh size divided by a refinement
 factor r (cell 2e-3/r, wall cells 5e-4/r: about 1.4e3 r^2 dofs), solved from the exact
 1D solution for one continuation stage at eps_hat = 1e-2 (the Newton iterations of
-every later stage cost the same). Each size runs in its own process (peak RSS is per
+every later stage cost the same), from the case's own guess (the regularised 1D
+solution at that eps). Each size runs in its own process (peak RSS is per
 process); per size it reports the time per Newton iteration (the stage's wall time over
 its iterations) and, at the converged state, the best of three of: residual assembly,
 Jacobian assembly, factorisation + solve (MUMPS; with --linear-solver iterative: PC
@@ -91,9 +92,9 @@ def one(refine: float, linear_solver: str) -> dict:
     scene = build_scene(case, comm, ref)
     forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
                           scene.flow_rate, form_options(case))
-    initial_guess(case, scene, forms)
+    accurate = initial_guess(case, scene, forms, ref)
     with ContinuationSolver(forms, newton_options(case), continuation(case)) as solver:
-        result = solver.solve(initial_state_is_limit=True)
+        result = solver.solve(initial_state_is_limit=not accurate)
         if not result.converged:
             raise RuntimeError(f"refine {refine}: {result.message}")
         snes, problem = solver.problem.solver, solver.problem
