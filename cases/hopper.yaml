@@ -31,6 +31,6 @@ output:
     - {name: throat, start: [0.0, 0.02], end: [0.02154700538, 0.02], points: 101}
 solver:
   regularization:
-    pressure_floor: 1.0       # p_floor = rho_p g d: sqrt(p) stays finite along the free outlet
+    pressure_floor: 1.0       # p_floor = rho_p g d (the default): sqrt(p) stays finite along the free outlet
     slip_eps: 1.0e-4          # (1e-5: the last eps steps stall where the inclined wall
                               #  sticks below the bin corner)

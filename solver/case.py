@@ -209,6 +209,15 @@ class Mesh(_Strict):
         return self
 
 
+ORIFICE_PRESSURE_FLOOR = 1.0
+"""Default ``solver.regularization.pressure_floor`` of silos and hoppers
+(``Case._geometry_defaults``). Along their traction-free orifice p -> 0 and the floor
+holds sqrt(p) finite. Measured on the coarse silo (docs/silo/pressure_floor): the discharge
+rate is 16.57, 15.88, 15.78 kg/(m s) at floors 3, 1, 0.85 (D = 20 d), and below ~0.8 Newton
+no longer finds the traction-free state but one whose orifice carries pressure (rejected:
+``solver.simulate.check_free_openings``)."""
+
+
 class Regularization(_Strict):
     """Final regularization (solver.forms); continuation walks down to it."""
 
@@ -218,7 +227,9 @@ class Regularization(_Strict):
                                 "eps_u^2), in units of sqrt(g d)")
     pressure_floor: Positive = _field(1.0e-2, "p_floor of the smooth floor (p + sqrt(p^2 + "
                                       "p_floor^2))/2 used where sqrt(p) and p G appear, in units "
-                                      "of rho_p g d")
+                                      f"of rho_p g d. Silos and hoppers: {ORIFICE_PRESSURE_FLOOR:g} "
+                                      "unless given (below ~0.8 Newton finds no traction-free "
+                                      "orifice: docs/silo/pressure_floor)")
 
 
 class Continuation(_Strict):
@@ -324,6 +335,20 @@ class Case(_Strict):
         if math.hypot(*gravity) == 0:
             raise ValueError("gravity must not be zero")
         return gravity
+
+    @model_validator(mode="before")
+    @classmethod
+    def _geometry_defaults(cls, data: Any) -> Any:
+        """Silos and hoppers default to ``pressure_floor`` = ORIFICE_PRESSURE_FLOOR."""
+        if not isinstance(data, dict) or not isinstance(data.get("geometry"), dict) \
+                or data["geometry"].get("kind") not in ("silo", "hopper"):
+            return data
+        solver = data.get("solver", {})
+        regularization = solver.get("regularization", {}) if isinstance(solver, dict) else None
+        if not isinstance(regularization, dict) or "pressure_floor" in regularization:
+            return data
+        return {**data, "solver": {**solver, "regularization": {
+            **regularization, "pressure_floor": ORIFICE_PRESSURE_FLOOR}}}
 
     @model_validator(mode="after")
     def _flow_matches_geometry(self) -> Case:

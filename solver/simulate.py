@@ -21,7 +21,7 @@ from mpi4py import MPI
 
 from solver.case import Case
 from solver.fields import interpolate, output_spaces, sample, write_vtk
-from solver.forms import FormOptions, GranularForms, build_problem
+from solver.forms import FormOptions, GranularForms, Opening, build_problem
 from solver.newton import (Continuation, ContinuationSolver, IterationEvent, NewtonOptions,
                            SolveResult, StageRecord)
 from solver.output import OutputFolder, profile_points, write_profile
@@ -133,6 +133,50 @@ def _wall_velocity_normal(forms: GranularForms, scene: Scene) -> float:
     local = fem.assemble_scalar(fem.form(ufl.dot(forms.velocity, n) ** 2 * ds))
     length = scene.domain.length("wall")
     return math.sqrt(forms.mesh.comm.allreduce(local) / length)
+
+
+FREE_OPENING_PRESSURE_TOLERANCE = 0.1
+"""Largest mean pressure on a traction-free opening, in units of rho_b |g| l (l its length)."""
+
+
+def free_opening_pressures(forms: GranularForms, scene: Scene) -> dict[str, float]:
+    """Mean pressure [Pa] on each traction-free opening (a silo's orifice, a hopper's outlet).
+
+    sigma.n = 0 there needs p -> 0: above the pressure floor sigma = p (-I + 2 mu D/|gamma|)
+    (paper eqs. mod3, eta2), which annihilates n only if n is an eigenvector of 2 mu D /
+    |gamma| with eigenvalue 1, i.e. only for mu >= 1/sqrt(2) (|gamma| >= sqrt(2) |D_nn|),
+    beyond mu_2 of the usual rheologies. A converged discrete state whose orifice carries
+    pressure is therefore not a traction-free solution (``check_free_openings``)."""
+    import ufl
+    from dolfinx import fem
+
+    means = {}
+    for name, bc in scene.boundary_conditions.items():
+        if not isinstance(bc, Opening) or bc.normal_stress != 0 or bc.flow_rate_multiplier \
+                or bc.zero_velocity_components:
+            continue
+        ds = scene.domain.ds(name)
+        local = fem.assemble_scalar(fem.form(forms.pressure * ds))
+        means[name] = forms.mesh.comm.allreduce(local) / scene.domain.length(name)
+    return means
+
+
+def check_free_openings(case: Case, means: dict[str, float], scene: Scene) -> str | None:
+    """Why the solution is rejected, if a traction-free opening carries a mean pressure
+    above FREE_OPENING_PRESSURE_TOLERANCE rho_b |g| l (None if none does). Measured on the
+    coarse silo (docs/silo/pressure_floor): the traction-free branch has |mean p| < 0.02
+    rho_b g l; at pressure floors <= 0.5 rho_p g d Newton converges instead to a state
+    with 120-230 Pa (~1 rho_b g l) on the orifice and a 15 % lower discharge rate."""
+    rho_b = case.material.grain_density * case.material.rheology.phi_max
+    for name, mean in means.items():
+        scale = rho_b * case.gravity_magnitude * scene.domain.length(name)
+        if mean > FREE_OPENING_PRESSURE_TOLERANCE * scale:
+            floor = case.solver.regularization.pressure_floor
+            return (f"converged to a state whose traction-free {name} carries a mean pressure "
+                    f"of {mean:.3g} Pa ({mean / scale:.2g} rho_b g l), which sigma.n = 0 does "
+                    f"not allow: raise solver.regularization.pressure_floor (now {floor:g} "
+                    "rho_p g d; the silo cases use 1)")
+    return None
 
 
 def well_posedness(forms: GranularForms, quadrature_degree: int) -> dict[str, Any]:
@@ -371,9 +415,13 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     if comm.rank == 0:
         _write_log(folder.path("newton_log.csv"), events)
     finite = all(comm.allreduce(bool(np.all(np.isfinite(f.x.array)))) for f in forms.unknowns)
-    if not result.converged or not finite:
+    opening_pressures = free_opening_pressures(forms, scene) if result.converged and finite \
+        else {}
+    base["free_opening_pressure"] = opening_pressures
+    spurious = check_free_openings(case, opening_pressures, scene)
+    if not result.converged or not finite or spurious:
         reached = result.stages[-1] if result.stages else None
-        reason = result.message if finite else "the solution holds NaN or Inf"
+        reason = spurious or (result.message if finite else "the solution holds NaN or Inf")
         summary = {"status": "failed", "reason": reason, **base,
                    "stage_reached": None if reached is None else
                    {"stage": reached.stage, "eps_hat": reached.eps_hat,
@@ -389,6 +437,8 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
         "mass_flow_rate": outflow, "mass_flow_in": inflow,
         "mass_balance_relative_error": abs(inflow - outflow) / max(abs(outflow), 1e-300),
         "wall_normal_velocity_rms": _wall_velocity_normal(forms, scene),
+        "pressure_min": comm.allreduce(float(forms.pressure.x.array.min(initial=math.inf)),
+                                       op=MPI.MIN),
     }
     summary.update(well_posedness(forms, case.solver.quadrature_degree))
     if forms.multiplier is not None:

@@ -30,7 +30,7 @@ import pytest
 from postprocess.silo import beverloo_fit, pure_power_law_exponent, shifted_power_law_fit
 from solver.case import Case, load_case
 from solver.output import read_profile
-from solver.simulate import run_case
+from solver.simulate import SolveFailed, run_case
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "cases" / "silo_flat.yaml"
@@ -104,6 +104,35 @@ def test_orifice_is_traction_free(runs):
     inner = profile["x"] <= 0.35 * case.geometry.orifice_width
     assert np.max(np.abs(profile["pressure"][inner])) <= p_floor
     assert np.all(profile["u_y"] < 0)
+
+
+def test_orifice_carries_no_pressure(runs):
+    """summary.json's mean pressure on the traction-free orifice is small against the
+    pressure scale rho_b g l there (l = D/2 on the half domain): +-0.02 measured."""
+    for case, summary, _ in runs.values():
+        rho_b = case.material.grain_density * case.material.rheology.phi_max
+        scale = rho_b * case.gravity_magnitude * 0.5 * case.geometry.orifice_width
+        mean = summary["free_opening_pressure"]["orifice"]
+        print(f"{case.name}: mean orifice pressure {mean:.3g} Pa = {mean / scale:.3g} rho_b g l")
+        assert abs(mean) <= 0.05 * scale
+
+
+def test_state_with_pressure_on_the_orifice_is_rejected(tmp_path):
+    """At a pressure floor of 0.1 rho_p g d, started at eps_hat = 0.1, Newton converges to a
+    state whose orifice carries ~1 rho_b g l (120-230 Pa measured), which sigma.n = 0 does
+    not allow: the run fails (exit 3 from the CLI) with that reason and writes no results."""
+    data = silo_case(0.020).model_dump(mode="json")
+    data["solver"]["regularization"]["pressure_floor"] = 0.1
+    data["solver"]["continuation"]["start"] = 0.1
+    case = Case.model_validate(data)
+    with pytest.raises(SolveFailed) as failure:
+        run_case(case, tmp_path / "run")
+    summary = failure.value.summary
+    print(summary["reason"])
+    assert "traction-free orifice carries a mean pressure" in summary["reason"]
+    assert summary["status"] == "failed"
+    assert summary["free_opening_pressure"]["orifice"] > 50.0
+    assert not (tmp_path / "run" / "profile_orifice.csv").exists()
 
 
 def test_sweep_on_two_ranks(runs, tmp_path):
