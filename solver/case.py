@@ -274,7 +274,8 @@ class SolverOptions(_Strict):
     newton: Newton = _field(Newton(), "nonlinear solver (PETSc SNES newtonls)")
     linear_solver: Literal["mumps", "iterative"] = _field(
         "mumps", "linear solver of each Newton step: `mumps` (LU) or `iterative` (FGMRES with a "
-        "Schur fieldsplit: GAMG on the velocity, ILU-GMRES on the pressure; "
+        "Schur fieldsplit: GAMG on the velocity, 1/eta-weighted pressure mass for the Schur "
+        "complement; "
         "docs/iterative-solver.md); both can be tuned by `petsc_options`")
     petsc_options: dict[str, str | int | float | bool] = _field(
         {}, "extra PETSc options for the SNES/KSP, without prefix (e.g. `ksp_rtol: 1.0e-10`, "

@@ -52,6 +52,10 @@ eps = eps_hat sqrt(|g|/d), eps_u = eps_u_hat sqrt(|g| d), p_floor = p_floor_hat 
 The residual blocks are divided by rho_p |g| d^2 (momentum) and rho_p sqrt(|g| d) d
 (mass, flow rate) so that the Newton residual norm is dimensionless and balanced.
 
+Preconditioner (``GranularForms.preconditioner``, used by the iterative linear solver of
+``solver.newton``): the Jacobian blocks with three changes that make a Schur-complement
+block factorisation work, see ``_preconditioner``.
+
 Every number that changes between cases or continuation steps is a ``fem.Constant``
 (``GranularForms.constants``): the forms are compiled once.
 """
@@ -67,6 +71,7 @@ import dolfinx
 import numpy as np
 import ufl
 from dolfinx import fem
+from dolfinx.fem.forms import derivative_block
 
 from solver.rheology import PARAMETER_NAMES, Rheology
 from solver.wellposedness import barker_gray_ufl, ill_posed_ufl
@@ -230,6 +235,9 @@ class GranularForms:
     """tan(delta) of each Coulomb wall, normal stress of each opening (by boundary name)."""
     load_path: LoadPath | None = None
     """Optional continuation in loads after the regularisation walk (set by the guess)."""
+    preconditioner: list[list[ufl.Form | None]] | None = None
+    """Block matrix the iterative linear solver builds its preconditioner from
+    (``_preconditioner``); the Jacobian itself is the derivative of ``residual``."""
 
     @property
     def unknowns(self) -> list[fem.Function]:
@@ -321,6 +329,42 @@ def _equal_order_stabilization(alpha, rho, eta, p, q, mesh, dx) -> ufl.Form:
     return alpha * rho * h * h / eta * ufl.inner(ufl.grad(p), ufl.grad(q)) * dx
 
 
+def _preconditioner(residual: list[ufl.Form], unknowns: list[fem.Function],
+                    trials: tuple, weighted_mass: ufl.Form,
+                    multiplier_mass: ufl.Form | None, friction_secant: ufl.Form | None
+                    ) -> list[list[ufl.Form | None]]:
+    """Preconditioning matrix for a Schur-complement factorisation [[A, B], [C, D]] of the
+    Jacobian, split velocity | (pressure, multiplier): the Jacobian blocks, plus
+
+    * on the pressure-pressure block, the pressure mass matrix weighted by 1/(2 eta) (in
+      the mass equation's scale, times rho): the Schur complement D - C A^-1 B of viscous
+      flow, -div(2 eta D(u)) + grad p, is spectrally equivalent to it (the
+      Elman-Silvester-Wathen approximation; for a viscosity varying over decades, with the
+      viscosity inside the integral: Grinevich & Olshanskii 2009). The Jacobian's own
+      pressure block D (the compressibility: d rho/d p transports p along the
+      streamlines) is kept: where the plug's eta is huge the weighted mass is tiny and D
+      dominates. Measured on the fully developed chute at eps_hat = 1e-6 (2.7e3 dofs,
+      exact D - C A^-1 B): generalised eigenvalues in [0.5, 1.8] with it, [0.8, 3.6]
+      without D, but without D the Krylov solve fails on the default mesh;
+    * on the multiplier (a uniform end stress, which acts on the velocity like a uniform
+      pressure shift), the same weighted mass of the uniform pressure, 1^T M 1;
+    * on the velocity block, the secant (Picard) Coulomb friction tan(delta) sigma_n /
+      |u_t|_eps (u_t . v_t) beside the Jacobian's tangent. A slipping wall's tangent,
+      tan(delta) sigma_n eps_u^2 / |u_t|^3, is nearly zero, so the Jacobian's velocity
+      block is nearly singular along the chute (a rigid translation costs nothing; only
+      the flow-rate constraint fixes it): its inverse in the factorisation then
+      amplifies round-off (one block solve with exact blocks missed the flow-rate row by
+      1e3 relative). The secant term fixes the translation in the preconditioner only.
+    """
+    blocks = [list(row) for row in derivative_block(residual, unknowns, list(trials))]
+    if friction_secant is not None:
+        blocks[0][0] = blocks[0][0] + friction_secant
+    blocks[1][1] = blocks[1][1] + weighted_mass
+    if multiplier_mass is not None:
+        blocks[2][2] = multiplier_mass
+    return blocks
+
+
 def build_problem(domain: DomainMesh, material: Material,
                   boundary_conditions: dict[str, BoundaryCondition],
                   flow_rate: FlowRate | None = None,
@@ -360,6 +404,7 @@ def build_problem(domain: DomainMesh, material: Material,
                                                                      dtype=dtype)))
     W = ufl.MixedFunctionSpace(*spaces)
     tests = ufl.TestFunctions(W)
+    trials = ufl.TrialFunctions(W)
     u, p = fem.Function(V, name="velocity"), fem.Function(Q, name="pressure")
     v, q = tests[0], tests[1]
     lam = fem.Function(spaces[2], name="end_stress") if with_multiplier else None
@@ -430,6 +475,7 @@ def build_problem(domain: DomainMesh, material: Material,
         mass += _equal_order_stabilization(c["equal_order_stabilization"], rho, eta, p, q, mesh, dx)
     constraint = None
 
+    friction_secant = None     # Picard Coulomb friction, for the preconditioner only
     bcs: list[fem.DirichletBC] = []
     boundary_constants: dict[str, fem.Constant] = {}
     mass_flux: dict[str, ufl.Form] = {}
@@ -452,6 +498,10 @@ def build_problem(domain: DomainMesh, material: Material,
                 + tan_delta * compressive * ufl.dot(u_t, v_t)
                 / ufl.sqrt(ufl.dot(u_t, u_t) + eps_u * eps_u)                # culomb
             ) * ds(tag)
+            du_t = trials[0] - ufl.dot(trials[0], n) * n
+            secant = tan_delta * compressive * ufl.dot(du_t, v_t) \
+                / ufl.sqrt(ufl.dot(u_t, u_t) + eps_u * eps_u) * ds(tag)
+            friction_secant = secant if friction_secant is None else friction_secant + secant
         elif isinstance(bc, NoSlipWall):
             dofs = fem.locate_dofs_topological(V, fdim, facets)
             bcs.append(fem.dirichletbc(np.zeros(gdim, dtype=dolfinx.default_scalar_type), dofs, V))
@@ -486,6 +536,12 @@ def build_problem(domain: DomainMesh, material: Material,
     if constraint is not None:
         total += mass_scale * constraint
     residual = ufl.extract_blocks(total)
+    viscous_mass = mass_scale * rho / (2 * eta)
+    preconditioner = _preconditioner(
+        residual, [f for f in (u, p, lam) if f is not None], trials,
+        weighted_mass=viscous_mass * trials[1] * q * dx,
+        multiplier_mass=viscous_mass * trials[2] * mu * dx if with_multiplier else None,
+        friction_secant=None if friction_secant is None else momentum_scale * friction_secant)
 
     derived = {"solid_fraction": phi, "inertial_number": inertial_number,
                "shear_rate": shear_rate, "regularized_shear_rate": shear_rate_eps,
@@ -497,4 +553,4 @@ def build_problem(domain: DomainMesh, material: Material,
     return GranularForms(mesh=mesh, velocity=u, pressure=p, multiplier=lam, residual=residual,
                          bcs=bcs, constants=c, derived=derived, mass_flux=mass_flux,
                          boundary_conditions=dict(boundary_conditions),
-                         boundary_constants=boundary_constants)
+                         boundary_constants=boundary_constants, preconditioner=preconditioner)

@@ -19,7 +19,8 @@ large to small values (default: half a decade per step):
 
 Every Newton solve is SNES newtonls with a line search (bt), LU by MUMPS or, with
 ``linear_solver="iterative"``, FGMRES preconditioned by a Schur-complement fieldsplit
-(velocity | pressure and the flow-rate multiplier, ``ITERATIVE_OPTIONS``); the
+(velocity | pressure and the flow-rate multiplier, ``ITERATIVE_OPTIONS``, built from
+``GranularForms.preconditioner``); the
 convergence test is ours (see ``NewtonOptions``). Each problem has its own PETSc
 options prefix, cleaned up by ``close()``.
 """
@@ -34,6 +35,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import dolfinx.fem.petsc
+import numpy as np
 from petsc4py import PETSc
 
 from solver.forms import GranularForms
@@ -55,18 +57,24 @@ _prefix_counter = itertools.count()
 DIRECT_OPTIONS: dict[str, object] = {"ksp_type": "preonly", "pc_type": "lu",
                                      "pc_factor_mat_solver_type": "mumps"}
 # Krylov recipe for large problems (docs/iterative-solver.md): FGMRES on the whole Jacobian,
-# preconditioned by the Schur factorisation of [[A_uu, A_up], [A_pu, A_pp]] with the split
-# "u" (velocity) | "p" (pressure and, on fully developed chutes, the end-stress multiplier);
-# A_uu by algebraic multigrid, the Schur complement by the "selfp" approximation
-# A_pp - A_pu diag(A_uu)^-1 A_up, solved by ILU-preconditioned GMRES.
+# preconditioned by the full Schur factorisation of [[A_uu, A_up], [A_pu, A_pp]] with the
+# split "u" (velocity) | "p" (pressure and, on fully developed chutes, the end-stress
+# multiplier). The blocks are the Jacobian's (diag/off_diag_use_amat); the inner solves are
+# built from the preconditioning matrix ``GranularForms.preconditioner``: A_uu with the
+# secant wall friction by one algebraic-multigrid cycle (Richardson/SOR smoothing, rigid-body near
+# null space), the Schur complement by its 11 block ("a11"), A_pp plus the 1/(2 eta)-weighted
+# pressure mass matrix, factorised (it has a ninth of the dofs).
 ITERATIVE_OPTIONS: dict[str, object] = {
     "ksp_type": "fgmres", "ksp_rtol": 1e-8, "ksp_atol": 1e-14, "ksp_max_it": 400,
     "ksp_gmres_restart": 200,
     "pc_type": "fieldsplit", "pc_fieldsplit_type": "schur",
-    "pc_fieldsplit_schur_fact_type": "full", "pc_fieldsplit_schur_precondition": "selfp",
+    "pc_fieldsplit_schur_fact_type": "full", "pc_fieldsplit_schur_precondition": "a11",
+    "pc_fieldsplit_diag_use_amat": True, "pc_fieldsplit_off_diag_use_amat": True,
     "fieldsplit_u_ksp_type": "preonly", "fieldsplit_u_pc_type": "gamg",
-    "fieldsplit_p_ksp_type": "gmres", "fieldsplit_p_ksp_rtol": 1e-2,
-    "fieldsplit_p_pc_type": "bjacobi", "fieldsplit_p_sub_pc_type": "ilu",
+    "fieldsplit_u_pc_gamg_threshold": 0.02, "fieldsplit_u_mg_levels_ksp_type": "richardson",
+    "fieldsplit_u_mg_levels_pc_type": "sor",
+    "fieldsplit_p_ksp_type": "preonly", "fieldsplit_p_pc_type": "lu",
+    "fieldsplit_p_pc_factor_mat_solver_type": "mumps",
 }
 
 
@@ -248,9 +256,12 @@ class ContinuationSolver:
         self.newton = newton or NewtonOptions()
         self.continuation = continuation or Continuation()
         self.prefix = f"granflow_{next(_prefix_counter)}_"
+        iterative = self.newton.linear_solver == "iterative"
         self.problem = dolfinx.fem.petsc.NonlinearProblem(
             forms.residual, forms.unknowns, bcs=forms.bcs, kind="mpi",
+            P=forms.preconditioner if iterative else None,
             petsc_options_prefix=self.prefix, petsc_options=self.newton.petsc_options())
+        self._near_null: list[PETSc.Vec] = []
         if self.newton.petsc_options().get("pc_type") == "fieldsplit":
             self._split_fields()
         self.jacobian_assemblies = 0
@@ -283,7 +294,8 @@ class ContinuationSolver:
     def _split_fields(self) -> None:
         """Name the fields of the monolithic ("mpi") Jacobian for PCFIELDSPLIT: "u" the
         velocity dofs, "p" the rest (pressure, multiplier). Each rank owns a contiguous
-        range [u, p, lambda] of the vector (dolfinx block layout). dolfinx removes the
+        range [u, p, lambda] of the vector (dolfinx block layout). The velocity field carries
+        the rigid-body modes as its near null space (for GAMG). dolfinx removes the
         options it was given once the SNES has read them; the fieldsplit sub-solvers read
         theirs later, at their set-up, so they are put back under this prefix (``close()``
         removes them)."""
@@ -294,12 +306,33 @@ class ContinuationSolver:
                                        comm=x.comm)
         p_is = PETSc.IS().createStride(offsets[-1] - offsets[1], start + offsets[1], 1,
                                        comm=x.comm)
+        self._near_null = self._rigid_body_modes(u_is.getLocalSize(), u_is.getSize())
+        u_is.compose("nearnullspace", PETSc.NullSpace().create(vectors=self._near_null,
+                                                               comm=x.comm))
         options = PETSc.Options()
         for key, value in self.newton.petsc_options().items():
             options[f"{self.prefix}{key}"] = value
         pc = self.problem.solver.getKSP().getPC()
         pc.setFieldSplitIS(("u", u_is), ("p", p_is))
         self.problem.solver.setFromOptions()
+
+    def _rigid_body_modes(self, local: int, size: int) -> list[PETSc.Vec]:
+        """Orthonormal translations and rotation of the velocity's owned dofs (x, y
+        interleaved, as in the "u" split)."""
+        V = self.forms.velocity.function_space
+        xy = V.tabulate_dof_coordinates()[:V.dofmap.index_map.size_local, :2]
+        modes = [np.column_stack([np.ones(len(xy)), np.zeros(len(xy))]),
+                 np.column_stack([np.zeros(len(xy)), np.ones(len(xy))]),
+                 np.column_stack([-xy[:, 1], xy[:, 0]])]
+        vectors = []
+        for mode in modes:
+            vec = PETSc.Vec().createMPI((local, size), comm=V.mesh.comm)
+            vec.setArray(mode.ravel())
+            for other in vectors:
+                vec.axpy(-vec.dot(other), other)
+            vec.normalize()
+            vectors.append(vec)
+        return vectors
 
     def _unknown_weights(self) -> PETSc.Vec:
         """1/scale of each unknown, laid out like the SNES solution vector."""
@@ -591,7 +624,7 @@ class ContinuationSolver:
         snes.setJacobian(assemble, J, P, args=args, kargs=kargs)
         snes.setConvergenceTest("default")
         snes.cancelMonitor()
-        for vec in (self._weights, self._work):
+        for vec in (self._weights, self._work, *self._near_null):
             vec.destroy()
         del self.problem, self._jacobian
 
