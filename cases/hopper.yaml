@@ -32,5 +32,7 @@ output:
 solver:
   regularization:
     pressure_floor: 1.0       # p_floor = rho_p g d (the default): sqrt(p) stays finite along the free outlet
+    shear_rate_eps: 1.0e-5    # 1e-6 stalls in the last eps steps at 15 and 45 deg; at 30 deg
+                              # both give 18.4042 kg/(m s) (5e-7 relative)
     slip_eps: 1.0e-4          # (1e-5: the last eps steps stall where the inclined wall
                               #  sticks below the bin corner)

@@ -135,7 +135,7 @@ def _wall_velocity_normal(forms: GranularForms, scene: Scene) -> float:
     return math.sqrt(forms.mesh.comm.allreduce(local) / length)
 
 
-FREE_OPENING_PRESSURE_TOLERANCE = 0.1
+FREE_OPENING_PRESSURE_TOLERANCE = 0.3
 """Largest mean pressure on a traction-free opening, in units of rho_b |g| l (l its length)."""
 
 
@@ -163,10 +163,11 @@ def free_opening_pressures(forms: GranularForms, scene: Scene) -> dict[str, floa
 
 def check_free_openings(case: Case, means: dict[str, float], scene: Scene) -> str | None:
     """Why the solution is rejected, if a traction-free opening carries a mean pressure
-    above FREE_OPENING_PRESSURE_TOLERANCE rho_b |g| l (None if none does). Measured on the
-    coarse silo (docs/silo/pressure_floor): the traction-free branch has |mean p| < 0.02
-    rho_b g l; at pressure floors <= 0.5 rho_p g d Newton converges instead to a state
-    with 120-230 Pa (~1 rho_b g l) on the orifice and a 15 % lower discharge rate."""
+    above FREE_OPENING_PRESSURE_TOLERANCE rho_b |g| l (None if none does). Measured
+    (docs/silo/pressure_floor): traction-free states have mean p = 0.009-0.027 rho_b g l
+    (coarse silo, D = 10-20 d) and -0.025 .. 0.071 (hoppers of 15-45 deg); at pressure
+    floors <= 0.5 rho_p g d Newton converges instead to a state with 120-230 Pa (1.2
+    rho_b g l) on the silo's orifice and a 15 % lower discharge rate."""
     rho_b = case.material.grain_density * case.material.rheology.phi_max
     for name, mean in means.items():
         scale = rho_b * case.gravity_magnitude * scene.domain.length(name)

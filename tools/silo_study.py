@@ -60,7 +60,7 @@ FINE_ORIFICE_WIDTHS = (0.010, 0.012, 0.015, 0.020, 0.025, 0.008)
 FINE_RETRY_WIDTHS = (0.018, 0.010, 0.008)
 PATIENT = (("solver.newton.max_iterations", (50,)),
            ("solver.continuation.min_step_decades", (1.0 / 128,)))
-HALF_ANGLES = (22.5, 30.0, 45.0, 60.0, 75.0)   # 15 deg: no convergence at eps 8e-6
+HALF_ANGLES = (15.0, 22.5, 30.0, 45.0, 60.0, 75.0)
 DEAD_ZONE_HEIGHT = 0.2
 FRACTION = 1e-3                      # dead zone: |u| < FRACTION x mean orifice speed
 FAILED: dict[str, list[str]] = {}    # series -> runs that did not converge (left out)
