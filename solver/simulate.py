@@ -91,6 +91,19 @@ def mass_flows(forms: GranularForms, scene: Scene) -> tuple[float, float]:
     return inflow, out
 
 
+def outflow_solid_fraction(forms: GranularForms, scene: Scene, grain_density: float) -> float:
+    """Mean solid fraction of the outflow, mass flux / (rho_p volume flux): the discharge's
+    bulk density over rho_p (a silo's orifice dilates below phi_max)."""
+    import ufl
+    from dolfinx import fem
+
+    n = ufl.FacetNormal(forms.mesh)
+    volume = sum(forms.mesh.comm.allreduce(fem.assemble_scalar(fem.form(
+        ufl.dot(forms.velocity, n) * scene.domain.ds(name)))) for name in scene.outflow)
+    mass = sum(forms.assemble_mass_flux(name) for name in scene.outflow)
+    return mass / (grain_density * volume) if volume != 0 else math.nan
+
+
 def _chute_check(case: Case, ref: ChuteReference, forms: GranularForms,
                  comm: MPI.Comm, points: int = 401) -> dict[str, Any]:
     """Fully developed chute vs the exact 1D solution, on sections at 1/4, 1/2, 3/4 length."""
@@ -135,48 +148,53 @@ def _wall_velocity_normal(forms: GranularForms, scene: Scene) -> float:
     return math.sqrt(forms.mesh.comm.allreduce(local) / length)
 
 
-FREE_OPENING_PRESSURE_TOLERANCE = 0.3
-"""Largest mean pressure on a traction-free opening, in units of rho_b |g| l (l its length)."""
+FREE_OPENING_PRESSURE_TOLERANCE = 0.1
+"""Largest median pressure on a traction-free opening, in units of rho_b |g| l (l its length)."""
 
 
 def free_opening_pressures(forms: GranularForms, scene: Scene) -> dict[str, float]:
-    """Mean pressure [Pa] on each traction-free opening (a silo's orifice, a hopper's outlet).
+    """Median of the nodal pressures [Pa] on each traction-free opening (a silo's orifice,
+    a hopper's outlet); the median, unlike the mean, ignores the singular edges.
 
     sigma.n = 0 there needs p -> 0: above the pressure floor sigma = p (-I + 2 mu D/|gamma|)
     (paper eqs. mod3, eta2), which annihilates n only if n is an eigenvector of 2 mu D /
     |gamma| with eigenvalue 1, i.e. only for mu >= 1/sqrt(2) (|gamma| >= sqrt(2) |D_nn|),
     beyond mu_2 of the usual rheologies. A converged discrete state whose orifice carries
     pressure is therefore not a traction-free solution (``check_free_openings``)."""
-    import ufl
     from dolfinx import fem
 
-    means = {}
+    space = forms.pressure.function_space
+    owned = space.dofmap.index_map.size_local
+    medians = {}
     for name, bc in scene.boundary_conditions.items():
         if not isinstance(bc, Opening) or bc.normal_stress != 0 or bc.flow_rate_multiplier \
                 or bc.zero_velocity_components:
             continue
-        ds = scene.domain.ds(name)
-        local = fem.assemble_scalar(fem.form(forms.pressure * ds))
-        means[name] = forms.mesh.comm.allreduce(local) / scene.domain.length(name)
-    return means
+        dofs = fem.locate_dofs_topological(space, forms.mesh.topology.dim - 1,
+                                           scene.domain.facets(name))
+        values = np.concatenate(forms.mesh.comm.allgather(
+            forms.pressure.x.array[dofs[dofs < owned]]))
+        medians[name] = float(np.median(values))
+    return medians
 
 
-def check_free_openings(case: Case, means: dict[str, float], scene: Scene) -> str | None:
-    """Why the solution is rejected, if a traction-free opening carries a mean pressure
-    above FREE_OPENING_PRESSURE_TOLERANCE rho_b |g| l (None if none does). Measured
-    (docs/silo/pressure_floor): traction-free states have mean p = 0.009-0.027 rho_b g l
-    (coarse silo, D = 10-20 d) and -0.025 .. 0.071 (hoppers of 15-45 deg); at pressure
-    floors <= 0.5 rho_p g d Newton converges instead to a state with 120-230 Pa (1.2
-    rho_b g l) on the silo's orifice and a 15 % lower discharge rate."""
+def check_free_openings(case: Case, medians: dict[str, float], scene: Scene) -> str | None:
+    """Why the solution is rejected, if a traction-free opening's median pressure exceeds
+    FREE_OPENING_PRESSURE_TOLERANCE rho_b |g| l (None if none does). Newton can converge to
+    such states: at pressure floors <= 0.5 rho_p g d (coarse silo, D = 20 d: 120-230 Pa
+    along the orifice, a 15 % lower discharge rate), on a coarse orifice mesh, and at
+    D = 15 d on the case mesh (3.5 % lower); medians 1.1 and 0.23 rho_b g l. Traction-
+    free states: -0.034 ... +0.001 rho_b g l, p < 0 along most of the orifice, held by
+    the floor (docs/silo/pressure_floor)."""
     rho_b = case.material.grain_density * case.material.rheology.phi_max
-    for name, mean in means.items():
+    for name, median in medians.items():
         scale = rho_b * case.gravity_magnitude * scene.domain.length(name)
-        if mean > FREE_OPENING_PRESSURE_TOLERANCE * scale:
+        if median > FREE_OPENING_PRESSURE_TOLERANCE * scale:
             floor = case.solver.regularization.pressure_floor
-            return (f"converged to a state whose traction-free {name} carries a mean pressure "
-                    f"of {mean:.3g} Pa ({mean / scale:.2g} rho_b g l), which sigma.n = 0 does "
-                    f"not allow: raise solver.regularization.pressure_floor (now {floor:g} "
-                    "rho_p g d; the silo cases use 1)")
+            return (f"converged to a state whose traction-free {name} carries pressure "
+                    f"(median {median:.3g} Pa = {median / scale:.2g} rho_b g l), which "
+                    "sigma.n = 0 does not allow: refine the mesh along it or raise "
+                    f"solver.regularization.pressure_floor (now {floor:g} rho_p g d)")
     return None
 
 
@@ -437,6 +455,7 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
         "status": "converged", "solver": "fem", **base,
         "mass_flow_rate": outflow, "mass_flow_in": inflow,
         "mass_balance_relative_error": abs(inflow - outflow) / max(abs(outflow), 1e-300),
+        "outflow_solid_fraction": outflow_solid_fraction(forms, scene, case.material.grain_density),
         "wall_normal_velocity_rms": _wall_velocity_normal(forms, scene),
         "pressure_min": comm.allreduce(float(forms.pressure.x.array.min(initial=math.inf)),
                                        op=MPI.MIN),

@@ -107,20 +107,22 @@ def test_orifice_is_traction_free(runs):
 
 
 def test_orifice_carries_no_pressure(runs):
-    """summary.json's mean pressure on the traction-free orifice is small against the
-    pressure scale rho_b g l there (l = D/2 on the half domain): +-0.02 measured."""
+    """summary.json's median pressure on the traction-free orifice is small against the
+    pressure scale rho_b g l (l = D/2 on the half domain): -5.0, -2.8, -0.4 Pa measured
+    (-0.034 ... -0.005 rho_b g l; the floor holds the grains where p < 0)."""
     for case, summary, _ in runs.values():
         rho_b = case.material.grain_density * case.material.rheology.phi_max
         scale = rho_b * case.gravity_magnitude * 0.5 * case.geometry.orifice_width
-        mean = summary["free_opening_pressure"]["orifice"]
-        print(f"{case.name}: mean orifice pressure {mean:.3g} Pa = {mean / scale:.3g} rho_b g l")
-        assert abs(mean) <= 0.05 * scale
+        median = summary["free_opening_pressure"]["orifice"]
+        print(f"{case.name}: median orifice pressure {median:.3g} Pa = {median / scale:.3g} rho_b g l")
+        assert median <= 0.02 * scale
 
 
 def test_state_with_pressure_on_the_orifice_is_rejected(tmp_path):
     """At a pressure floor of 0.1 rho_p g d, started at eps_hat = 0.1, Newton converges to a
-    state whose orifice carries ~1 rho_b g l (120-230 Pa measured), which sigma.n = 0 does
-    not allow: the run fails (exit 3 from the CLI) with that reason and writes no results."""
+    state whose orifice carries ~1 rho_b g l (median 167 Pa measured), which sigma.n = 0
+    does not allow: the run fails (exit 3 from the CLI) with that reason and writes no
+    results."""
     data = silo_case(0.020).model_dump(mode="json")
     data["solver"]["regularization"]["pressure_floor"] = 0.1
     data["solver"]["continuation"]["start"] = 0.1
@@ -129,7 +131,7 @@ def test_state_with_pressure_on_the_orifice_is_rejected(tmp_path):
         run_case(case, tmp_path / "run")
     summary = failure.value.summary
     print(summary["reason"])
-    assert "traction-free orifice carries a mean pressure" in summary["reason"]
+    assert "traction-free orifice carries pressure" in summary["reason"]
     assert summary["status"] == "failed"
     assert summary["free_opening_pressure"]["orifice"] > 50.0
     assert not (tmp_path / "run" / "profile_orifice.csv").exists()

@@ -18,7 +18,7 @@ Series (flat silo W = 0.1 m = 100 d, Coulomb walls and floor delta = 25 deg, sur
 * ``height``: fill height H = 0.05 ... 0.3 m at D = 20 d: rate against H; the H = 0.2 m
   run (the case itself) gives the dead-zone figure, the tallest run the wall normal
   stress against Janssen;
-* ``mesh``: the H = 0.1 m, D = 20 d silo on three meshes (cell sizes halved each time);
+* ``mesh``: the H = 0.1 m, D = 20 d silo on three meshes (cell sizes / sqrt(2) each time);
 * ``hopper``: cases/hopper.yaml over wall half angles.
 """
 
@@ -50,14 +50,15 @@ ROOT = Path(__file__).resolve().parents[1]
 SILO, HOPPER = ROOT / "cases" / "silo_flat.yaml", ROOT / "cases" / "hopper.yaml"
 ORIFICE_WIDTHS = (0.006, 0.008, 0.010, 0.012, 0.015, 0.020, 0.025)
 HEIGHTS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
-MESHES = ((1.0e-2, 2.5e-3), (5.0e-3, 1.25e-3), (2.5e-3, 6.25e-4))   # (cell, wall cell) [m]
+# (cell, wall cell) [m], refined by sqrt(2): at wall cells of 2.5 mm (4 along the half
+# orifice) Newton finds no traction-free orifice at the default pressure floor (rejected,
+# mean orifice pressure 0.61 rho_b g l)
+MESHES = ((5.0e-3, 1.25e-3), (3.5355e-3, 8.8388e-4), (2.5e-3, 6.25e-4))
 # the Beverloo series again on the finest mesh of the mesh series; smallest width last, so
 # that a study cut short (sweep.csv is rewritten after every run) still has D = 10 ... 25 d
-FINE_ORIFICE_WIDTHS = (0.010, 0.012, 0.015, 0.020, 0.025, 0.008)
-# D = 10 and 8 mm failed there (continuation stalled at eps 4.5e-6 and 2.2e-4): again with
-# a more patient Newton (same final eps, so the same problem), and 18 mm added so that at
-# least 5 widths converge on the finest mesh in any case
-FINE_RETRY_WIDTHS = (0.018, 0.010, 0.008)
+FINE_ORIFICE_WIDTHS = (0.010, 0.012, 0.015, 0.018, 0.020, 0.025, 0.008)
+# widths that failed are run again with a more patient Newton (same final eps, so the same
+# problem; another path to it)
 PATIENT = (("solver.newton.max_iterations", (50,)),
            ("solver.continuation.min_step_decades", (1.0 / 128,)))
 HALF_ANGLES = (15.0, 22.5, 30.0, 45.0, 60.0, 75.0)
@@ -102,6 +103,8 @@ def series(name: str, cases: Series, runs: Path, rerun: bool) -> list[dict[str, 
 
         run_sweep(cases, folder, MPI.COMM_WORLD, on_run=on_run)
         print(f"{name}: {time.perf_counter() - start:.0f} s", flush=True)
+    if not (folder / SWEEP_CSV).is_file():      # a retry that was not needed
+        return []
     with (folder / SWEEP_CSV).open() as stream:
         rows = list(csv.DictReader(stream))
     FAILED[name] = [f"{row['run']} ({row.get('reason', '')}; {float(row['wall_time_s']):.0f} s)"
@@ -145,52 +148,56 @@ def run_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "max_mass_balance_error": float(column(rows, "mass_balance_relative_error").max())}
 
 
-Part = tuple[str, tuple[float, ...], tuple[tuple[str, tuple[Any, ...]], ...]]
-
-
-def beverloo_series(name: str, parts: tuple[Part, ...], mesh: dict[str, float],
+def beverloo_series(name: str, widths: tuple[float, ...], mesh: dict[str, float],
                     runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
     """Rate against orifice width at H = 0.1 m on one mesh (``mesh``: keys of the case's
     mesh section changed, {} for the case's own): Beverloo's C and k, the free exponent n of
-    W_dot = A (D - k d)^n, the pure log-log slope; ``docs/<name>.csv``. ``parts``: the
-    sweeps (run folder, widths, other settings) whose converged runs make the series."""
+    W_dot = A (D - k d)^n, the pure log-log slope; ``docs/<name>.csv``. Widths that fail
+    are run again with PATIENT settings (run folder ``<name>_retry``)."""
     base = variant(SILO, False, geometry={"height": 0.1}, mesh=mesh)
-    rows = [row for folder, widths, settings in parts
-            for row in series(folder, sweep(base, SILO, ("geometry.orifice_width", widths),
-                                            *settings), runs, rerun)]
+    rows = series(name, sweep(base, SILO, ("geometry.orifice_width", widths)), runs, rerun)
+    done = {float(row["geometry.orifice_width"]) for row in rows}
+    if retry := tuple(w for w in widths if w not in done):
+        rows += series(f"{name}_retry", sweep(base, SILO, ("geometry.orifice_width", retry),
+                                              *PATIENT), runs, rerun)
+        FAILED[name] = [f"{line} -- converged on the retry" if any(
+            float(row["geometry.orifice_width"]) == w for row in rows) else line
+            for w, line in zip(retry, FAILED[name], strict=True)]
     rows.sort(key=lambda row: float(row["geometry.orifice_width"]))
     D, W = column(rows, "geometry.orifice_width"), column(rows, "mass_flow_rate")
     rho_b, g, d = bulk_density(base), base.gravity_magnitude, base.material.grain_diameter
     bev = beverloo_fit(D, W, rho_b, g, d)
     free = shifted_power_law_fit(D, W, d)
+    phi_out = column(rows, "outflow_solid_fraction")
+    volume = shifted_power_law_fit(D, W * base.material.rheology.phi_max / phi_out, d)   # at phi_max
     write_csv(docs / f"{name}.csv", {
         "orifice_width_m": D, "mass_flow_rate_kg_per_m_s": W,
         "mass_flow_in_kg_per_m_s": column(rows, "mass_flow_in"),
         "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
         "beverloo_fit_kg_per_m_s": bev.C * rho_b * math.sqrt(g) * (D - bev.k * d) ** 1.5,
         "free_power_law_fit_kg_per_m_s": free.A * (D - free.k * d) ** free.n,
+        "outflow_solid_fraction": phi_out,
         "dofs": column(rows, "dofs"), "newton_iterations": column(rows, "newton_iterations"),
         "wall_time_s": column(rows, "wall_time_s")})
     return {"cell_size_m": base.mesh.cell_size, "wall_cell_size_m": base.mesh.wall_cell_size,
             "orifice_width_m": D.tolist(), "mass_flow_rate": W.tolist(), "rho_b": rho_b,
             "g": g, "d": d, "beverloo": {"C": bev.C, "k": bev.k, "rms": bev.rms},
             "free_power_law": {"A": free.A, "k": free.k, "n": free.n, "rms": free.rms},
-            "pure_power_law_n": pure_power_law_exponent(D, W), **run_summary(rows)}
+            "pure_power_law_n": pure_power_law_exponent(D, W),
+            "phi_max": base.material.rheology.phi_max, "outflow_solid_fraction": phi_out.tolist(),
+            "volume_flux_free_power_law": {"A": volume.A, "k": volume.k, "n": volume.n,
+                                           "rms": volume.rms}, **run_summary(rows)}
 
 
 def study_beverloo(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
     """The case's mesh, D = 6 ... 25 d."""
-    return beverloo_series("beverloo", (("beverloo", ORIFICE_WIDTHS, ()),), {}, runs, docs,
-                           rerun)
+    return beverloo_series("beverloo", ORIFICE_WIDTHS, {}, runs, docs, rerun)
 
 
 def study_beverloo_fine(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
-    """The finest mesh of the mesh series, D = 8 ... 25 d; the widths that failed again
-    with a more patient Newton."""
+    """The finest mesh of the mesh series, D = 8 ... 25 d."""
     cell, wall = MESHES[-1]
-    return beverloo_series("beverloo_fine", (("beverloo_fine", FINE_ORIFICE_WIDTHS, ()),
-                                             ("beverloo_fine_retry", FINE_RETRY_WIDTHS,
-                                              PATIENT)),
+    return beverloo_series("beverloo_fine", FINE_ORIFICE_WIDTHS,
                            {"cell_size": cell, "wall_cell_size": wall}, runs, docs, rerun)
 
 
@@ -372,6 +379,11 @@ def study_hopper(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
     return {"half_angle_deg": angle.tolist(), "mass_flow_rate": W.tolist(), **run_summary(rows)}
 
 
+def phi_range(series_: dict[str, Any]) -> str:
+    phi = series_["outflow_solid_fraction"]
+    return f"{phi[0]:.3f} ... {phi[-1]:.3f}"
+
+
 def readme(results: dict[str, Any]) -> str:
     """docs/silo/README.md: the measured figures, with the definitions used."""
     b, h, m = results["beverloo"], results["height"], results["mesh"]
@@ -455,6 +467,17 @@ There the free power law fits to rms {f["free_power_law"]["rms"]:.2%}, Beverloo'
 {f["beverloo"]["rms"]:.2%}; the widths span only D = {f["orifice_width_m"][0] * 1e3:g} ... {f["orifice_width_m"][-1] * 1e3:g} mm, where k and n trade off.
 {fine_failed}
 
+The discharge is dilated: its mean solid fraction (summary.json `outflow_solid_fraction`,
+mass over rho_p times volume flux through the orifice) is {phi_range(f)} on the finest
+mesh from the smallest to the largest width ({phi_range(b)} on the case mesh; phi_max =
+{b["phi_max"]:g}). The volume flux, W_dot phi_max / phi_out (the rate the same velocities
+would carry at phi_max), has free exponent **n = {f["volume_flux_free_power_law"]["n"]:.3f}** on the
+finest mesh (k = {f["volume_flux_free_power_law"]["k"]:.2f}, rms {f["volume_flux_free_power_law"]["rms"]:.2%}) and
+{b["volume_flux_free_power_law"]["n"]:.3f} on the case mesh: the dilation, stronger at small orifices (the
+orifice's inertial number grows as D falls), adds {f["free_power_law"]["n"] - f["volume_flux_free_power_law"]["n"]:.3f} to the
+exponent of the mass rate. Beverloo's law is written for the mass rate with the bulk
+density; in this model the mass rate's exponent is the one above.
+
 ## Fill height
 
 D = 20 mm, the case's mesh. H = {heights} m: W_dot = {h_rates} kg/(m s)
@@ -494,8 +517,9 @@ material shears in a layer next to it, as on the chute's stuck branch (DESIGN.md
 
 ## Mesh convergence (H = 0.1 m, D = 20 mm)
 
-Cell sizes halved twice (bulk / walls: 10 / 2.5, 5 / 1.25, 2.5 / 0.625 mm; orifice edges a
-quarter of the wall size) ([mesh.csv](mesh.csv), [mesh.png](mesh.png)):
+Cell sizes divided by sqrt(2) twice (bulk / walls: 5 / 1.25, 3.54 / 0.884, 2.5 / 0.625 mm;
+orifice edges a quarter of the wall size; on a mesh coarser still, 10 / 2.5 mm, Newton finds
+no traction-free orifice at the default pressure floor) ([mesh.csv](mesh.csv), [mesh.png](mesh.png)):
 
 | unknowns | W_dot [kg/(m s)] |
 |---|---|
