@@ -160,9 +160,6 @@ def beverloo_series(name: str, widths: tuple[float, ...], mesh: dict[str, float]
     if retry := tuple(w for w in widths if w not in done):
         rows += series(f"{name}_retry", sweep(base, SILO, ("geometry.orifice_width", retry),
                                               *PATIENT), runs, rerun)
-        FAILED[name] = [f"{line} -- converged on the retry" if any(
-            float(row["geometry.orifice_width"]) == w for row in rows) else line
-            for w, line in zip(retry, FAILED[name], strict=True)]
     rows.sort(key=lambda row: float(row["geometry.orifice_width"]))
     D, W = column(rows, "geometry.orifice_width"), column(rows, "mass_flow_rate")
     rho_b, g, d = bulk_density(base), base.gravity_magnitude, base.material.grain_diameter
@@ -428,6 +425,9 @@ starts from the case's own guess: the sweep reuses a previous solution only on t
 geometry and mesh). Every number below is measured, none is an input. Flat silo: cases/silo_flat.yaml (W = 0.1 m = 100 d, d = 1 mm, rho_p = 2500 kg/m^3,
 Coulomb walls and floor delta = 25 deg, 50 Pa surcharge on the top, inflow allowed,
 traction-free orifice, half domain). Discharge rates are per metre of depth, whole width.
+All runs at the silo's default pressure floor, 1 rho_p g d; a run that converges to a
+state whose orifice carries pressure (not traction free) is rejected and listed at the end.
+How the rate depends on the floor: [pressure_floor/README.md](pressure_floor/README.md).
 
 ## Beverloo: discharge rate against orifice width
 
@@ -545,7 +545,9 @@ cases/hopper.yaml (outlet 20 mm, bin 0.1 m, H = 0.2 m, Coulomb walls 25 deg): ha
 """
     failed = [f"{name}: {', '.join(runs)}" for name, runs in FAILED.items() if runs]
     if failed:
-        text += "\n## Runs that did not converge (left out of the fits)\n\n" + "\n".join(
+        text += ("\n## Runs that did not converge or were rejected\n\nA width that failed in a "
+                 "Beverloo series ran again in its `_retry` series; the fits hold the widths "
+                 "where either converged.\n\n") + "\n".join(
             f"- {line}" for line in failed) + "\n"
     cost = sum(results[k]["wall_time_s"] for k in results)
     text += f"""

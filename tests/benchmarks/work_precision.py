@@ -53,12 +53,15 @@ TOLERANCE = 0.1                # baselines stop within 0.1 x Newton's error of N
 PROFILE_POINTS = 401
 BASELINES = {"picard": {}, "picard_continuation": {"walk": True},
              "pseudo_time_ser": {"cfl": 1.0, "max_growth": 2.0},
+             "pseudo_time_cfl": {"cfl": 1.0, "max_growth": 1.0},
              "pseudo_time_ac": {"cfl": 1.0, "max_growth": 2.0, "sound_speed": 1.0},
              "pseudo_time_ac_continuation": {"cfl": 1.0, "max_growth": 2.0, "sound_speed": 1.0,
                                              "walk": True}}
 """Baseline variants: ``walk`` = the eps continuation inside the iteration
 (``solver.baselines.EpsWalk``, from the case's continuation start), ``sound_speed`` = the
-artificial compressibility of pseudo time, in units of sqrt(|g| d). The walks run from
+artificial compressibility of pseudo time, in units of sqrt(|g| d); ``max_growth`` = 1 (the
+``pseudo_time_cfl`` march) keeps the CFL-like first step dt = h_min / max|u| throughout,
+a march in (pseudo) time without SER's acceleration. The walks run from
 the plug only: the other starts are already close to the solution at the final eps."""
 CSV_COLUMNS = ("element", "cell_size", "wall_cell_size", "shear_rate_eps", "slip_eps", "status",
                "dofs", "newton_iterations", "velocity_l2_relative_error",
