@@ -148,7 +148,7 @@ def _wall_velocity_normal(forms: GranularForms, scene: Scene) -> float:
     return math.sqrt(forms.mesh.comm.allreduce(local) / length)
 
 
-FREE_OPENING_PRESSURE_TOLERANCE = 0.1
+FREE_OPENING_PRESSURE_TOLERANCE = 0.05
 """Largest median pressure on a traction-free opening, in units of rho_b |g| l (l its length)."""
 
 
@@ -183,9 +183,10 @@ def check_free_openings(case: Case, medians: dict[str, float], scene: Scene) -> 
     FREE_OPENING_PRESSURE_TOLERANCE rho_b |g| l (None if none does). Newton can converge to
     such states: at pressure floors <= 0.5 rho_p g d (coarse silo, D = 20 d: 120-230 Pa
     along the orifice, a 15 % lower discharge rate), on a coarse orifice mesh, and at
-    D = 15 d on the case mesh (3.5 % lower); medians 1.1 and 0.23 rho_b g l. Traction-
-    free states: -0.034 ... +0.001 rho_b g l, p < 0 along most of the orifice, held by
-    the floor (docs/silo/pressure_floor)."""
+    D = 15 d and at H = 3 W on the case mesh (3.5 % and 1.3 % lower); medians 1.1, 0.23,
+    0.088 rho_b g l. Traction-free states (the converged runs of tools/silo_study.py and
+    the tests): -0.073 ... +0.017 rho_b g l, p < 0 along most of the orifice, held by the
+    floor (docs/silo/pressure_floor)."""
     rho_b = case.material.grain_density * case.material.rheology.phi_max
     for name, median in medians.items():
         scale = rho_b * case.gravity_magnitude * scene.domain.length(name)

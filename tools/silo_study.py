@@ -290,10 +290,10 @@ def study_dead_zone(rows: list[dict[str, Any]], runs: Path, docs: Path,
 
 def study_janssen(rows: list[dict[str, Any]], runs: Path, docs: Path,
                   case: Case) -> dict[str, Any]:
-    """Wall normal stress of the tallest silo against Janssen's sigma_n(z), K fitted where
+    """Wall normal stress of the tallest converged silo against Janssen's sigma_n(z), K fitted where
     the floor does not reach (y >= W), with the wall's tan(delta) and with the friction
     the wall actually mobilises there (mean tau/sigma_n: the wall may stick)."""
-    g, height = case.geometry, max(HEIGHTS)
+    g, height = case.geometry, max(column(rows, "geometry.height"))
     grid = read_solution(_run_folder(rows, runs, "geometry.height", height))
     y = np.linspace(0.0, height, 301)
     wall = wall_stresses(grid, 0.5 * g.width, y, step=1e-2 * case.mesh.wall_cell_size)
