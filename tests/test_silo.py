@@ -165,3 +165,26 @@ def test_sweep_on_two_ranks(runs, tmp_path):
     assert rows[1]["warm_start.converged"] == "True"
     assert int(rows[1]["newton_iterations"]) < int(rows[0]["newton_iterations"])
     assert float(rows[1]["mass_flow_rate"]) == pytest.approx(serial["mass_flow_rate"], rel=2e-3)
+
+
+def test_case_files_converge_and_the_hopper_discharges_faster(tmp_path):
+    """cases/silo_flat.yaml and cases/hopper.yaml, as they are (no VTK): both converge from
+    their defaults, conserve mass, keep their orifice traction free, and the hopper (walls
+    converging at 30 deg onto the same 20 mm outlet, same bin and fill) discharges faster
+    than the flat silo (18.40 against 15.86 kg/(m s) measured; ~40 s each)."""
+    rates = {}
+    for name in ("silo_flat", "hopper"):
+        data = load_case(ROOT / "cases" / f"{name}.yaml").model_dump(mode="json")
+        data["output"] = {"vtk": False, "profiles": []}
+        case = Case.model_validate(data)
+        summary = run_case(case, tmp_path / name)
+        assert summary["status"] == "converged", name
+        assert summary["mass_balance_relative_error"] <= 1e-8
+        (median,) = summary["free_opening_pressure"].values()
+        g = case.geometry
+        opening = g.orifice_width if g.kind == "silo" else g.outlet_width
+        rho_b = case.material.grain_density * case.material.rheology.phi_max
+        assert median <= 0.02 * rho_b * case.gravity_magnitude * 0.5 * opening
+        rates[name] = summary["mass_flow_rate"]
+    print(rates)
+    assert rates["hopper"] > 1.05 * rates["silo_flat"]
