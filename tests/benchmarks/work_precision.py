@@ -2,6 +2,7 @@
 
     python -m tests.benchmarks.work_precision [--out docs/benchmarks] [--quick]
                                               [--no-baselines | --baselines-only]
+                                              [--starts ...] [--methods ...] [--time-cap S]
 
 * Newton grid: ``granflow run``'s pipeline (``solver.simulate.run_case``) on
   cases/chute_fully_developed.yaml over mesh size x wall refinement x element x final
@@ -63,6 +64,7 @@ artificial compressibility of pseudo time, in units of sqrt(|g| d); ``max_growth
 ``pseudo_time_cfl`` march) keeps the CFL-like first step dt = h_min / max|u| throughout,
 a march in (pseudo) time without SER's acceleration. The walks run from
 the plug only: the other starts are already close to the solution at the final eps."""
+STARTS = ("guess", "exact", "plug")
 CSV_COLUMNS = ("element", "cell_size", "wall_cell_size", "shear_rate_eps", "slip_eps", "status",
                "dofs", "newton_iterations", "velocity_l2_relative_error",
                "pressure_relative_error", "slip_velocity_error", "solve_time_s", "wall_time_s",
@@ -208,7 +210,7 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
                  "message": summary["newton"]["message"], "dofs": summary["dofs"],
                  "load_average": os.getloadavg()[0]})
     walk = case.solver.continuation
-    for start in ("guess", "exact", "plug"):
+    for start in config.get("starts", STARTS):
         if start != "guess":
             load, forms = os.getloadavg()[0], fresh(start)
             with ContinuationSolver(forms, newton_options(case), continuation(case)) as solver:
@@ -221,7 +223,8 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
         methods.update({name: (baselines.picard if name.startswith("picard")
                                else baselines.pseudo_time, options)
                         for name, options in BASELINES.items()
-                        if start == "plug" or not options.get("walk")})
+                        if (start == "plug" or not options.get("walk"))
+                        and name in config.get("methods", BASELINES)})
         for method, (solve, options) in methods.items():
             load, forms = os.getloadavg()[0], fresh(start)
             forms.set_regularization(regularization.shear_rate_eps, regularization.slip_eps)
@@ -390,6 +393,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="only the baselines (no Newton grid; leaves work_precision.* alone)")
     parser.add_argument("--time-cap", type=float, default=120.0,
                         help="wall-time cap of each baseline [s]")
+    parser.add_argument("--starts", nargs="+", choices=STARTS, default=list(STARTS),
+                        help="baselines: initial states (Newton from each is always run)")
+    parser.add_argument("--methods", nargs="+", choices=list(BASELINES), default=list(BASELINES),
+                        help="baselines: which of BASELINES")
     parser.add_argument("--child", nargs=2, metavar=("KIND", "CONFIG"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -401,7 +408,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     grid = {} if args.baselines_only else QUICK_GRID if args.quick else GRID
     baseline = None if args.no_baselines else {
-        "cell_size": 1e-3, "wall_refinement": 4, "element": "taylor_hood", "shear_rate_eps": 1e-6}
+        "cell_size": 1e-3, "wall_refinement": 4, "element": "taylor_hood", "shear_rate_eps": 1e-6,
+        "starts": args.starts, "methods": args.methods}
     start = time.perf_counter()
     run(Path(args.out), grid, baseline, args.time_cap, warm_up=not args.quick)
     print(f"benchmark done in {time.perf_counter() - start:.0f} s")
