@@ -159,6 +159,12 @@ class Continuation:
             return start * (end / start) ** (position / total)
         return walk(self.eps_hat), walk(self.eps_u_hat)
 
+    def shifted_start(self, decades: float) -> Continuation:
+        """This schedule with both eps starting ``decades`` lower (negative: higher)."""
+        factor = 10.0 ** -decades
+        return dataclasses.replace(self, eps_hat=(self.eps_hat[0] * factor, self.eps_hat[1]),
+                                   eps_u_hat=(self.eps_u_hat[0] * factor, self.eps_u_hat[1]))
+
     def leading(self, position: float) -> float:
         """The parameter the secant predictor is linear in: eps_hat, or eps_u_hat if fixed."""
         eps_hat, eps_u_hat = self.point(position)

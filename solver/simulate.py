@@ -77,6 +77,13 @@ def continuation(case: Case) -> Continuation:
                         predictor=c.predictor, time_limit_s=case.solver.time_limit_s)
 
 
+PRESSURE_CARRYING_RETRY_SHIFTS = (-0.5, 0.5)
+"""Decades by which the continuation start moves for a new walk from the case's own guess
+when the first one ended in a state whose traction-free orifice carries pressure
+(``check_free_openings``). Measured (silo of the case mesh, H = 0.1 m, D = 15 d): from
+eps_hat = 1e-2 and 2e-2 the walk ends there; from 3e-3, 5e-3 and 3e-2 in the traction-free
+state (the same 9.96383 kg/(m s) from all three)."""
+
 DIRECT_MAX_ITERATIONS = 10
 """Newton iterations allowed at the final eps from an accurate guess: the regularised 1D
 chute needs 5 (4 and one to confirm the update); one that needs many more is not close,
@@ -422,6 +429,19 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
                                 initial_state_is_limit=exact_guess,
                                 checkpoint_decades=checkpoint)
             result = walk if result is None else result.then(walk)
+        schedule = solver.continuation
+        for shift in PRESSURE_CARRYING_RETRY_SHIFTS:
+            if not result.converged or solver.timed_out or check_free_openings(
+                    case, free_opening_pressures(forms, scene), scene) is None:
+                break
+            solver.continuation = schedule.shifted_start(shift)
+            say(f"the orifice carries pressure: again from the case's own guess, continuation "
+                f"from eps_hat = {solver.continuation.eps_hat[0]:.3g}")
+            forms.restore(own_guess)
+            forms.load_path = own_path
+            result = result.then(solver.solve(on_iteration=on_iteration,
+                                              on_stage=progress.on_stage,
+                                              checkpoint_decades=checkpoint))
         one_solve = linear_solve_time(solver) if result.converged else math.nan
         solution = WarmStart.of(case, forms, solver) if result.converged else None
     finally:

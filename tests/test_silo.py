@@ -137,6 +137,24 @@ def test_state_with_pressure_on_the_orifice_is_rejected(tmp_path):
     assert not (tmp_path / "run" / "profile_orifice.csv").exists()
 
 
+def test_pressure_carrying_state_is_left_by_a_new_walk(runs, tmp_path):
+    """On the case's mesh at D = 15 d (H = 0.1 m) the walk from eps_hat = 1e-2 ends in a
+    state whose orifice carries pressure (median 25 Pa, 9.615 kg/(m s) measured); the run
+    walks again from the case's own guess from 10^0.5 x the start and ends traction free:
+    its rate agrees with the coarse mesh's D = 15 d (9.964 against 9.988 measured), where
+    the rejected state was 3.7 % lower."""
+    data = silo_case(0.015).model_dump(mode="json")
+    data["mesh"] = load_case(CASE).model_dump(mode="json")["mesh"]
+    case = Case.model_validate(data)
+    summary = run_case(case, tmp_path / "run")
+    print(summary["mass_flow_rate"], summary["free_opening_pressure"])
+    assert summary["newton"]["stages"][0]["eps_hat"] == pytest.approx(1e-2)
+    assert any(stage["eps_hat"] == pytest.approx(10 ** -1.5)
+               for stage in summary["newton"]["stages"])
+    coarse = runs[0.015][1]["mass_flow_rate"]
+    assert summary["mass_flow_rate"] == pytest.approx(coarse, rel=0.01)
+
+
 def test_sweep_on_two_ranks(runs, tmp_path):
     """`mpirun -n 2 granflow sweep --set top.surcharge=50,100` on the D = 20 d silo: one CSV
     row per run; the first (from the case's own guess) gives the serial run's rate, the
