@@ -80,9 +80,11 @@ def continuation(case: Case) -> Continuation:
 PRESSURE_CARRYING_RETRY_SHIFTS = (-0.5, 0.5)
 """Decades by which the continuation start moves for a new walk from the case's own guess
 when the first one ended in a state whose traction-free orifice carries pressure
-(``check_free_openings``). Measured (silo of the case mesh, H = 0.1 m, D = 15 d): from
-eps_hat = 1e-2 and 2e-2 the walk ends there; from 3e-3, 5e-3 and 3e-2 in the traction-free
-state (the same 9.96383 kg/(m s) from all three)."""
+(``check_free_openings``), or in a failure after such a state. Measured (silo of the case
+mesh, H = 0.1 m, D = 15 d): from eps_hat = 1e-2 and 2e-2 the walk ends there; from 3e-3,
+5e-3 and 3e-2 in the traction-free state (the same 9.96383 kg/(m s) from all three). At
+H = 0.3 m (D = 20 d) the walk from 3.2e-2 stalls and that from 3.2e-3 ends with pressure
+on the orifice again."""
 
 DIRECT_MAX_ITERATIONS = 10
 """Newton iterations allowed at the final eps from an accurate guess: the regularised 1D
@@ -190,10 +192,11 @@ def check_free_openings(case: Case, medians: dict[str, float], scene: Scene) -> 
     FREE_OPENING_PRESSURE_TOLERANCE rho_b |g| l (None if none does). Newton can converge to
     such states: at pressure floors <= 0.5 rho_p g d (coarse silo, D = 20 d: 120-230 Pa
     along the orifice, a 15 % lower discharge rate), on a coarse orifice mesh, and at
-    D = 15 d and at H = 3 W on the case mesh (3.5 % and 1.3 % lower); medians 1.1, 0.23,
-    0.088 rho_b g l. Traction-free states (the converged runs of tools/silo_study.py and
-    the tests): -0.073 ... +0.017 rho_b g l, p < 0 along most of the orifice, held by the
-    floor (docs/silo/pressure_floor)."""
+    D = 15 d and at H = 3 W on the case mesh (3.5 % and 1.3 % lower; a new walk leaves the
+    first, PRESSURE_CARRYING_RETRY_SHIFTS); medians 1.1, 0.23, 0.088 rho_b g l.
+    Traction-free states (the converged runs of tools/silo_study.py and the tests): -0.073
+    ... +0.017 rho_b g l, p < 0 along most of the orifice, held by the floor
+    (docs/silo/pressure_floor)."""
     rho_b = case.material.grain_density * case.material.rheology.phi_max
     for name, median in medians.items():
         scale = rho_b * case.gravity_magnitude * scene.domain.length(name)
@@ -429,11 +432,17 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
                                 initial_state_is_limit=exact_guess,
                                 checkpoint_decades=checkpoint)
             result = walk if result is None else result.then(walk)
-        schedule = solver.continuation
+        schedule, new_walks = solver.continuation, 0
+
+        def carries_pressure() -> bool:
+            return result.converged and check_free_openings(
+                case, free_opening_pressures(forms, scene), scene) is not None
+
+        retry = carries_pressure()
         for shift in PRESSURE_CARRYING_RETRY_SHIFTS:
-            if not result.converged or solver.timed_out or check_free_openings(
-                    case, free_opening_pressures(forms, scene), scene) is None:
+            if not retry or solver.timed_out:
                 break
+            new_walks += 1
             solver.continuation = schedule.shifted_start(shift)
             say(f"the orifice carries pressure: again from the case's own guess, continuation "
                 f"from eps_hat = {solver.continuation.eps_hat[0]:.3g}")
@@ -442,13 +451,15 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
             result = result.then(solver.solve(on_iteration=on_iteration,
                                               on_stage=progress.on_stage,
                                               checkpoint_decades=checkpoint))
+            retry = not result.converged or carries_pressure()     # failed or again: the next
         one_solve = linear_solve_time(solver) if result.converged else math.nan
         solution = WarmStart.of(case, forms, solver) if result.converged else None
     finally:
         solver.close()
     base = {"newton_iterations": result.total_iterations, "dofs": forms.dofs,
             "ranks": comm.size, "initial_guess_time_s": guess_time,
-            "newton": newton_summary(result), "warm_start": warm}
+            "newton": newton_summary(result), "warm_start": warm,
+            "new_walks_after_pressure_on_orifice": new_walks}
     if result.converged:
         base["linear_solve_time_s"] = one_solve
         base["cost_in_linear_solves"] = result.wall_time_s / one_solve

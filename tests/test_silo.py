@@ -142,7 +142,7 @@ def test_pressure_carrying_state_is_left_by_a_new_walk(runs, tmp_path):
     state whose orifice carries pressure (median 25 Pa, 9.615 kg/(m s) measured); the run
     walks again from the case's own guess from 10^0.5 x the start and ends traction free:
     its rate agrees with the coarse mesh's D = 15 d (9.964 against 9.988 measured), where
-    the rejected state was 3.7 % lower."""
+    the rejected state was 3.7 % lower than the latter."""
     data = silo_case(0.015).model_dump(mode="json")
     data["mesh"] = load_case(CASE).model_dump(mode="json")["mesh"]
     case = Case.model_validate(data)
