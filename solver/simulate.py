@@ -433,12 +433,16 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
                                 checkpoint_decades=checkpoint)
             result = walk if result is None else result.then(walk)
         schedule, new_walks = solver.continuation, 0
+        opening_pressures: dict[str, float] = {}
 
-        def carries_pressure() -> bool:
-            return result.converged and check_free_openings(
-                case, free_opening_pressures(forms, scene), scene) is not None
+        def rejection() -> str | None:
+            """Why the converged state is no traction-free solution (None if it is)."""
+            nonlocal opening_pressures
+            opening_pressures = free_opening_pressures(forms, scene)
+            return check_free_openings(case, opening_pressures, scene)
 
-        retry = carries_pressure()
+        spurious = rejection() if result.converged else None
+        retry = spurious is not None
         for shift in PRESSURE_CARRYING_RETRY_SHIFTS:
             if not retry or solver.timed_out:
                 break
@@ -451,7 +455,8 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
             result = result.then(solver.solve(on_iteration=on_iteration,
                                               on_stage=progress.on_stage,
                                               checkpoint_decades=checkpoint))
-            retry = not result.converged or carries_pressure()     # failed or again: the next
+            spurious = rejection() if result.converged else None
+            retry = not result.converged or spurious is not None   # failed or again: the next
         one_solve = linear_solve_time(solver) if result.converged else math.nan
         solution = WarmStart.of(case, forms, solver) if result.converged else None
     finally:
@@ -466,10 +471,9 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     if comm.rank == 0:
         _write_log(folder.path("newton_log.csv"), events)
     finite = all(comm.allreduce(bool(np.all(np.isfinite(f.x.array)))) for f in forms.unknowns)
-    opening_pressures = free_opening_pressures(forms, scene) if result.converged and finite \
-        else {}
+    if not (result.converged and finite):
+        opening_pressures, spurious = {}, None
     base["free_opening_pressure"] = opening_pressures
-    spurious = check_free_openings(case, opening_pressures, scene)
     if not result.converged or not finite or spurious:
         reached = result.stages[-1] if result.stages else None
         reason = spurious or (result.message if finite else "the solution holds NaN or Inf")
