@@ -100,17 +100,18 @@ def mass_flows(forms: GranularForms, scene: Scene) -> tuple[float, float]:
     return inflow, out
 
 
-def outflow_solid_fraction(forms: GranularForms, scene: Scene, grain_density: float) -> float:
-    """Mean solid fraction of the outflow, mass flux / (rho_p volume flux): the discharge's
-    bulk density over rho_p (a silo's orifice dilates below phi_max)."""
+def outflow_solid_fraction(forms: GranularForms, scene: Scene, mass_out: float,
+                           grain_density: float) -> float:
+    """Mean solid fraction of the outflow, mass flux ``mass_out`` (``mass_flows``, whole
+    width) / (rho_p volume flux): the discharge's bulk density over rho_p (a silo's
+    orifice dilates below phi_max)."""
     import ufl
     from dolfinx import fem
 
     n = ufl.FacetNormal(forms.mesh)
-    volume = sum(forms.mesh.comm.allreduce(fem.assemble_scalar(fem.form(
+    volume = scene.width_factor * sum(forms.mesh.comm.allreduce(fem.assemble_scalar(fem.form(
         ufl.dot(forms.velocity, n) * scene.domain.ds(name)))) for name in scene.outflow)
-    mass = sum(forms.assemble_mass_flux(name) for name in scene.outflow)
-    return mass / (grain_density * volume) if volume != 0 else math.nan
+    return mass_out / (grain_density * volume) if volume != 0 else math.nan
 
 
 def _chute_check(case: Case, ref: ChuteReference, forms: GranularForms,
@@ -491,7 +492,8 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
         "status": "converged", "solver": "fem", **base,
         "mass_flow_rate": outflow, "mass_flow_in": inflow,
         "mass_balance_relative_error": abs(inflow - outflow) / max(abs(outflow), 1e-300),
-        "outflow_solid_fraction": outflow_solid_fraction(forms, scene, case.material.grain_density),
+        "outflow_solid_fraction": outflow_solid_fraction(forms, scene, outflow,
+                                                         case.material.grain_density),
         "wall_normal_velocity_rms": _wall_velocity_normal(forms, scene),
         "pressure_min": comm.allreduce(float(forms.pressure.x.array.min(initial=math.inf)),
                                        op=MPI.MIN),
