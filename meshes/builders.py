@@ -100,20 +100,11 @@ def _longest(model: PolygonModel, lines: list[int]) -> float:
 
 
 # -- builders ------------------------------------------------------------------------
-def chute(
-    comm: MPI.Comm,
-    width: float,
-    length: float,
-    cell_size: float,
-    wall_cell_size: float,
-    symmetry: bool,
-    *,
-    tile_height: float | None = None,
-    msh_path: str | Path | None = None,
-    structured: bool = False,
-    refinement_width: float | None = None,
-    aligned_distances: Sequence[float] = (),
-) -> DomainMesh:
+def chute(comm: MPI.Comm, width: float, length: float, cell_size: float,
+          wall_cell_size: float, symmetry: bool, *, tile_height: float | None = None,
+          msh_path: str | Path | None = None, structured: bool = False,
+          refinement_width: float | None = None, aligned_distances: Sequence[float] = (),
+          ) -> DomainMesh:
     """Vertical chute ``|x| <= width/2``, ``0 <= y <= length`` (half: ``0 <= x <= width/2``).
 
     Boundaries: "wall" (x = ±width/2), "inlet" (y = length), "outlet" (y = 0) and, if
@@ -126,7 +117,6 @@ def chute(
     height ``tile_height`` (default ``2 * cell_size``); ``wall_cell_size`` within
     ``refinement_width`` (default ``wall_cell_size``) of the walls, growing linearly
     (slope :data:`sizing.GRADING`) to ``cell_size``.
-
     ``structured=True``: vertical mesh lines at the x positions of
     :func:`grading.wall_graded_nodes` (cells exactly ``wall_cell_size`` wide within
     ``refinement_width`` of the wall, default ``max(4 * wall_cell_size, 0.4 * width/2)``,
@@ -145,7 +135,29 @@ def chute(
     :mod:`meshes.grading`); unstructured: the tiles are split along these lines.
     ``msh_path``: also write the gmsh mesh there (rank 0).
     """
-    where = "chute"
+    half_w = 0.5 * width
+    aligned = _check_chute("chute", width, length, cell_size, wall_cell_size, symmetry,
+                           structured, tile_height, refinement_width, aligned_distances)
+    if structured:
+        row = cell_size if tile_height is None else tile_height
+        n = max(1, round(length / row))
+        fine = max(4.0 * wall_cell_size, 0.4 * half_w) if refinement_width is None \
+            else refinement_width
+        d = grading.wall_graded_nodes(half_w, cell_size, wall_cell_size, fine, aligned)
+        xs = grading.full_width_nodes(d, half_w, symmetry)
+        return build_on_root(comm, lambda: _structured_chute(xs, length, n, symmetry), msh_path)
+    n = max(1, round(length / (2.0 * cell_size if tile_height is None else tile_height)))
+    cuts = sorted({half_w - a for a in aligned if 0.0 < a < half_w})
+    build = _tiled_chute(width, length, length / n, n, cuts, cell_size, wall_cell_size,
+                         symmetry, refinement_width)
+    return build_on_root(comm, build, msh_path)
+
+
+def _check_chute(where: str, width: float, length: float, cell_size: float,
+                 wall_cell_size: float, symmetry: bool, structured: bool,
+                 tile_height: float | None, refinement_width: float | None,
+                 aligned_distances: Sequence[float]) -> list[float]:
+    """Validate :func:`chute`'s arguments; the aligned distances, sorted."""
     _positive(where, width=width, length=length)
     _sizes(where, cell_size, wall_cell_size)
     _flag(where, symmetry)
@@ -155,19 +167,15 @@ def chute(
         _positive(where, tile_height=tile_height)
     if refinement_width is not None:
         _positive(where, refinement_width=refinement_width)
-    half_w = 0.5 * width
-    aligned = _distances(where, aligned_distances, half_w)
-    if structured:
-        row = cell_size if tile_height is None else tile_height
-        n = max(1, round(length / row))
-        fine = max(4.0 * wall_cell_size, 0.4 * half_w) if refinement_width is None else refinement_width
-        d = grading.wall_graded_nodes(half_w, cell_size, wall_cell_size, fine, aligned)
-        xs = grading.full_width_nodes(d, half_w, symmetry)
-        return build_on_root(comm, lambda: _structured_chute(xs, length, n, symmetry), msh_path)
+    return _distances(where, aligned_distances, 0.5 * width)
 
-    n = max(1, round(length / (2.0 * cell_size if tile_height is None else tile_height)))
-    h = length / n
-    cuts = sorted({half_w - a for a in aligned if 0.0 < a < half_w})
+
+def _tiled_chute(width: float, length: float, h: float, n: int, cuts: list[float],
+                 cell_size: float, wall_cell_size: float, symmetry: bool,
+                 refinement_width: float | None) -> Callable[[], dict[str, int]]:
+    """The unstructured chute's gmsh model: ``n`` identical tiles of height ``h``, split
+    at the x positions ``cuts``."""
+    half_w = 0.5 * width
 
     def build() -> dict[str, int]:
         model = PolygonModel(max(width, length))
@@ -179,11 +187,10 @@ def chute(
         groups = model.classify(_namer(model.tol, lambda x: "outlet", length))
         groups["inlet"] = groups.pop("top")
         walls = groups["wall"]
-        fields = [sizing.ramp(wall_cell_size, cell_size, curves=walls, longest_curve=_longest(model, walls),
-                              plateau=refinement_width)]
+        fields = [sizing.ramp(wall_cell_size, cell_size, curves=walls,
+                              longest_curve=_longest(model, walls), plateau=refinement_width)]
         return _finish(model, groups, fields)
-
-    return build_on_root(comm, build, msh_path)
+    return build
 
 
 def _distances(where: str, values: Sequence[float], half_w: float) -> list[float]:
@@ -319,9 +326,36 @@ def hopper(
     ``edge_cell_size`` (default ``wall_cell_size / 4``). ``msh_path``: also write the
     gmsh mesh there (rank 0).
     """
-    where = "hopper"
-    _positive(where, width=width, height=height, outlet_width=outlet_width)
     edge = wall_cell_size / 4 if edge_cell_size is None else edge_cell_size
+    y_t = _check_hopper("hopper", width, height, outlet_width, half_angle_deg, cell_size,
+                        wall_cell_size, edge, symmetry)
+    half_w, half_d = 0.5 * width, 0.5 * outlet_width
+
+    def build() -> dict[str, int]:
+        model = PolygonModel(max(width, height))
+        model.add_polygon([(0.0, 0.0), (half_d, 0.0), (half_w, y_t), (half_w, height),
+                           (0.0, height)], _maps(symmetry))
+        model.synchronize()
+        groups = model.classify(_namer(model.tol, lambda x: "outlet", height))
+        walls, outlet = groups["wall"], groups["outlet"]
+        edges = [model.point(half_d, 0.0)] + ([] if symmetry else [model.point(-half_d, 0.0)])
+        fields = [
+            sizing.ramp(wall_cell_size, cell_size, curves=walls,
+                        longest_curve=_longest(model, walls)),
+            sizing.ramp(wall_cell_size, cell_size, curves=outlet, plateau=half_d,
+                        longest_curve=_longest(model, outlet)),
+            sizing.ramp(edge, cell_size, points=edges),
+        ]
+        return _finish(model, groups, fields)
+
+    return build_on_root(comm, build, msh_path)
+
+
+def _check_hopper(where: str, width: float, height: float, outlet_width: float,
+                  half_angle_deg: float, cell_size: float, wall_cell_size: float,
+                  edge: float, symmetry: bool) -> float:
+    """Validate :func:`hopper`'s arguments; the height where the walls reach the bin width."""
+    _positive(where, width=width, height=height, outlet_width=outlet_width)
     _sizes(where, cell_size, wall_cell_size, edge_cell_size=edge)
     _flag(where, symmetry)
     if outlet_width >= width:
@@ -333,28 +367,13 @@ def hopper(
         or not isinstance(half_angle_deg, (int, float, np.integer, np.floating))
         or not 0.0 < half_angle_deg < 90.0
     ):
-        raise ValueError(f"{where}: half_angle_deg must lie strictly between 0 and 90, got {half_angle_deg!r}")
+        raise ValueError(f"{where}: half_angle_deg must lie strictly between 0 and 90, "
+                         f"got {half_angle_deg!r}")
     y_t = hopper_transition_height(width, outlet_width, half_angle_deg)
     if y_t >= height * (1.0 - 1e-9):
         raise ValueError(
             f"{where}: the inclined walls reach the bin width at y = {y_t:.4g} m, not below "
-            f"height = {height:g} m; increase height or half_angle_deg, or reduce width - outlet_width"
+            f"height = {height:g} m; increase height or half_angle_deg, or reduce "
+            "width - outlet_width"
         )
-    half_w, half_d = 0.5 * width, 0.5 * outlet_width
-
-    def build() -> dict[str, int]:
-        model = PolygonModel(max(width, height))
-        model.add_polygon([(0.0, 0.0), (half_d, 0.0), (half_w, y_t), (half_w, height), (0.0, height)], _maps(symmetry))
-        model.synchronize()
-        groups = model.classify(_namer(model.tol, lambda x: "outlet", height))
-        walls, outlet = groups["wall"], groups["outlet"]
-        edges = [model.point(half_d, 0.0)] + ([] if symmetry else [model.point(-half_d, 0.0)])
-        fields = [
-            sizing.ramp(wall_cell_size, cell_size, curves=walls, longest_curve=_longest(model, walls)),
-            sizing.ramp(wall_cell_size, cell_size, curves=outlet, plateau=half_d,
-                        longest_curve=_longest(model, outlet)),
-            sizing.ramp(edge, cell_size, points=edges),
-        ]
-        return _finish(model, groups, fields)
-
-    return build_on_root(comm, build, msh_path)
+    return y_t

@@ -211,11 +211,9 @@ class Mesh(_Strict):
 
 ORIFICE_PRESSURE_FLOOR = 1.0
 """Default ``solver.regularization.pressure_floor`` of silos and hoppers
-(``Case._geometry_defaults``). Along their traction-free orifice p -> 0 and the floor
-holds sqrt(p) finite. Measured on the coarse silo (docs/silo/pressure_floor): the discharge
-rate is 16.57, 15.88, 15.78 kg/(m s) at floors 3, 1, 0.85 (D = 20 d), and below ~0.8 Newton
-no longer finds the traction-free state but one whose orifice carries pressure (rejected:
-``solver.simulate.check_free_openings``)."""
+(``Case._geometry_defaults``): along their traction-free orifice p -> 0 and the floor holds
+sqrt(p) finite; at lower floors Newton finds states whose orifice carries pressure
+(docs/decisions/pressure-carrying-states.md)."""
 
 
 class Regularization(_Strict):
@@ -230,6 +228,11 @@ class Regularization(_Strict):
                                       f"of rho_p g d. Silos and hoppers: {ORIFICE_PRESSURE_FLOOR:g} "
                                       "unless given (below ~0.8 Newton finds no traction-free "
                                       "orifice: docs/silo/pressure_floor)")
+    inertial_number_cap: Positive = _field(
+        1.5, "I_max of the smooth cap I / (1 + (I/I_max)^8)^(1/8) on the inertial number fed to "
+        "F^-1: where p vanishes (a free orifice) I grows without bound and phi(I) would turn "
+        "negative; 1.5 keeps phi >= phi_max - 1.5 (phi_max - phi_min) and changes dense flow "
+        "(I ~ 0.1) by 1e-9")
 
 
 class Continuation(_Strict):
@@ -241,6 +244,13 @@ class Continuation(_Strict):
     min_step_decades: Positive = _field(1.0 / 32, "smallest step tried after failed steps before "
                                         "giving up")
     max_stages: int = _field(40, "bound on continuation stages (failed ones included)", ge=1)
+    grow: float = _field(2.0, "factor on the step after an easy stage", gt=1)
+    shrink: float = _field(0.5, "factor on the step after a failed stage", gt=0, lt=1)
+    easy_iterations: int = _field(6, "a stage with at most this many Newton iterations is easy",
+                                  ge=1)
+    backoff_decades: Positive = _field(1.0, "if the very first stage fails, start this many "
+                                       "decades of eps higher")
+    max_backoff_decades: float = _field(2.0, "at most this many decades above `start`", ge=0)
     predictor: bool = _field(True, "start each stage from the secant extrapolation (linear in "
                              "eps) of the last two converged states")
     warm_start_decades: float = _field(
@@ -259,13 +269,38 @@ class Newton(_Strict):
                                       "this times its scale (sqrt(g d), rho_p g d); the residual "
                                       "has a round-off floor growing like 1/eps")
     linesearch: Literal["bt", "l2", "basic"] = _field("bt", "PETSc SNES line search")
+    intermediate_step_tolerance: Positive = _field(
+        1.0e-4, "step_tolerance of the continuation stages before the last")
+    floor_tolerance: Positive = _field(
+        1.0e-5, "converged when the residual no longer drops 5x per iteration (its round-off "
+        "floor) and no unknown changes by more than this times its scale")
+    step_test_residual: Positive = _field(
+        1.0e-4, "the step tests apply only below this dimensionless residual")
+    min_lambda: Positive = _field(1.0e-6, "smallest line-search step, relative to the Newton step")
+    mumps_workspace_percent: int = _field(100, "MUMPS workspace increase (ICNTL(14))", ge=0)
+    direct_max_iterations: int = _field(
+        10, "iterations allowed at the final eps from an accurate guess (the regularised 1D "
+        "chute needs 5) before the continuation takes over", ge=1)
+
+
+class LoadContinuation(_Strict):
+    """Walk of a load from an easy start to the case's (developing chute: the top's surcharge
+    from the 1D pressure; silo/hopper: the orifice's stress from the Janssen pressure)."""
+
+    first_step: Positive = _field(0.25, "first step in t (the load's fraction of the way)")
+    max_step: Positive = _field(0.5, "largest step in t")
+    min_step: Positive = _field(1.0 / 256, "smallest step in t before giving up")
+    max_stages: int = _field(60, "bound on the stages of the load walk", ge=1)
+    surcharge_eps_hat: Positive = _field(
+        1.0e-4, "developing chute: eps_hat at which the surcharge is walked (the plug is "
+        "rigid there; at larger eps it creeps in the ill-posed range and Newton stalls)")
 
 
 class SolverOptions(_Strict):
     element: Literal["taylor_hood", "p1p1"] = _field(
         "taylor_hood", "velocity/pressure pair: `taylor_hood` P2/P1 (inf-sup stable); `p1p1` "
         "equal-order P1/P1, about 3x fewer dofs, stabilised by a Brezzi-Pitkaranta term "
-        "0.1 rho h^2/eta grad p . grad q in the mass equation (exact where grad p = 0, O(h) "
+        "(`equal_order_stabilization`) in the mass equation (exact where grad p = 0, O(h) "
         "otherwise); the velocity error is first order in h larger")
     inertia: bool = _field(True, "keep rho (u.grad)u in the momentum equation")
     nitsche_penalty: Positive = _field(20.0, "gamma_N of the wall penalty gamma_N eta/h_n on u.n "
@@ -279,9 +314,12 @@ class SolverOptions(_Strict):
         10.0, "gamma_p of the continuous-interior-penalty term on the pressure in the mass "
         "equation (damps streamwise pressure stripes of developing flows; 0: pure Galerkin, "
         "optimal Taylor-Hood rates; > 0 is consistent to O(h^2) only)", ge=0)
+    equal_order_stabilization: Positive = _field(
+        0.1, "p1p1 only: alpha of the Brezzi-Pitkaranta term alpha rho h^2/eta grad p . grad q")
     quadrature_degree: int = _field(6, "quadrature degree of every cell and facet integral", ge=2, le=20)
     regularization: Regularization = _field(Regularization(), "regularization of the rheology")
     continuation: Continuation = _field(Continuation(), "continuation in the regularization")
+    load_continuation: LoadContinuation = _field(LoadContinuation(), "continuation in a load")
     newton: Newton = _field(Newton(), "nonlinear solver (PETSc SNES newtonls)")
     linear_solver: Literal["mumps", "iterative"] = _field(
         "mumps", "linear solver of each Newton step: `mumps` (LU) or `iterative` (FGMRES with a "

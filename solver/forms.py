@@ -2,69 +2,59 @@
 
 Unknowns: velocity u (P2 vector), pressure p (P1) and, when a flow rate is imposed,
 a real number lambda (a normal stress on the flow-rate-controlled ends). The solid
-fraction is not an unknown: the equation of state, eq. (EoS),
+fraction is not an unknown: the equation of state, eq. (EoS), eliminates it,
 
-    d |gamma_dot| = sqrt(p / rho_p) F(phi)      =>   phi = F^-1(I),
-    I = d |gamma_dot|_eps sqrt(rho_p / p_+),
+    phi = F^-1(I),   I = d |gamma_dot|_eps sqrt(rho_p / p_+),
 
-eliminates it, with the regularised shear rate |gamma_dot|_eps = sqrt(2 D:D + eps^2)
-and a smooth floor p_+ = (p + sqrt(p^2 + p_floor^2)) / 2 of the pressure. Then
+with the regularised law of ``solver.regularization`` (|gamma_dot|_eps, the smooth
+pressure floor p_+, the cap on I). Then
 
     eta = p_+ G(phi) / |gamma_dot|_eps                         eq. (eta2)
     sigma = -p I + 2 eta D(u),   rho = rho_p phi
 
-and the residual is, for all test functions (v, q, mu),
+and the residual is, for all test functions (v, q, mu), a sum of terms each built by
+one function below:
 
-    momentum, eqs. (mod2)-(mod3):
+    momentum (``_momentum``), eqs. (mod2)-(mod3):
         int rho (grad u) u . v + sigma : grad v - rho g . v dx + boundary terms
-    mass, eq. (mod1), div(rho u) = 0 integrated by parts:
+    mass (``_mass``), eq. (mod1), div(rho u) = 0 integrated by parts:
         -int rho u . grad q dx + int_openings rho (u . n) q ds
       (q = 1 gives the exact discrete balance: what enters leaves)
-    flow rate (only with a FlowRate condition):
+    flow rate (``_flow_rate``, only with a FlowRate condition):
         int_outlet rho (u . n) mu ds - Mdot_domain mu
 
-Boundary conditions (one per named boundary of the mesh):
+Boundary conditions (``solver.conditions``, one per named boundary of the mesh):
 
-* ``CoulombWall`` -- eq. (culomb), |tau_w| = tan(delta) sigma_n, by Nitsche's method:
-  no penetration u.n = 0 through the consistent normal-stress term and the penalty
-  gamma_N eta / h_n; the tangential traction -tan(delta) sigma_n+ u_t / |u_t|_eps_u
-  with sigma_n smooth-floored at 0 (a wall cannot pull): ``friction_threshold``
-  "stress", sigma_n = -n.sigma.n (default), or "nitsche", the Nitsche normal stress
-  -n.sigma.n + gamma_N eta / h_n u.n (Chouly, Hild & Renard's friction threshold; both
-  equal -n.sigma.n for the exact solution, u.n = 0). With "stress" the threshold carries
+* ``CoulombWall`` (``_coulomb_wall``), eq. (culomb), |tau_w| = tan(delta) sigma_n, by
+  Nitsche's method: no penetration u.n = 0 through the consistent normal-stress term and
+  the penalty gamma_N eta / h_n; the tangential traction -tan(delta) sigma_n+ u_t /
+  |u_t|_eps_u with sigma_n smooth-floored at 0 (a wall cannot pull). ``friction_threshold``
+  "stress": sigma_n = -n.sigma.n (default), or "nitsche": the Nitsche normal stress
+  -n.sigma.n + gamma_N eta / h_n u.n (Chouly, Hild & Renard's friction threshold); both
+  equal -n.sigma.n for the exact solution, u.n = 0. With "stress" the threshold carries
   the O(h^2) error of the discrete stress on the wall and the velocity L2 rate is 2, not
   3; "nitsche" restores 3.1 (tests/test_mms.py). It is not the default because at the
   edge of the model (chute at delta = 32 deg, wall I = 3.6) it converges to a stuck-wall
   state far from the 1D slip solution where "stress" fails (exit 3).
-* ``NoSlipWall`` -- u = 0 (Dirichlet).
-* ``Symmetry`` -- the velocity component across an axis-aligned symmetry line is 0
-  (Dirichlet), the tangential traction is free.
-* ``Opening`` -- inlet, outlet, orifice, top: normal traction -(s + lambda) n with a
-  prescribed compressive normal stress s (surcharge) and, if ``flow_rate_multiplier``,
-  the global unknown lambda; optionally some velocity components held at 0 (the
-  chute's ends keep u_x = 0, see DESIGN.md §3).
-* ``FlowRate`` -- not a boundary but a constraint: the mass flux out through one
-  opening equals Mdot_domain (the flow rate of the solved domain: half of the whole
-  width's when a symmetry line halves it); lambda is its multiplier.
+* ``NoSlipWall``: u = 0 (Dirichlet). ``Symmetry``: the velocity component across an
+  axis-aligned symmetry line is 0 (Dirichlet), the tangential traction is free.
+* ``Opening`` (``_opening``): normal traction -(s + lambda) n with a prescribed
+  compressive normal stress s (surcharge) and, with ``flow_rate_multiplier``, the
+  global unknown lambda; optionally some velocity components held at 0 (the chute's
+  ends keep u_x = 0, DESIGN.md §3).
+* ``FlowRate``: the mass flux out through one opening equals Mdot_domain (the flow rate
+  of the solved domain: half of the whole width's when a symmetry line halves it).
 
-Regularisation scales (so the continuation parameters are dimensionless):
-eps = eps_hat sqrt(|g|/d), eps_u = eps_u_hat sqrt(|g| d), p_floor = p_floor_hat rho_p |g| d.
 The residual blocks are divided by rho_p |g| d^2 (momentum) and rho_p sqrt(|g| d) d
-(mass, flow rate) so that the Newton residual norm is dimensionless and balanced.
-
-Preconditioner (``GranularForms.preconditioner``, used by the iterative linear solver of
-``solver.newton``): the Jacobian blocks with three changes that make a Schur-complement
-block factorisation work, see ``_preconditioner``.
-
-Every number that changes between cases or continuation steps is a ``fem.Constant``
+(mass, flow rate), so that the Newton residual norm is dimensionless and balanced. Every
+number that changes between cases or continuation steps is a ``fem.Constant``
 (``GranularForms.constants``): the forms are compiled once.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import basix.ufl
 import dolfinx
@@ -73,8 +63,15 @@ import ufl
 from dolfinx import fem
 from dolfinx.fem.forms import derivative_block
 
-from solver.rheology import PARAMETER_NAMES, Rheology
+from solver.conditions import (BoundaryCondition, CoulombWall, FlowRate, Grains, LoadPath,
+                               NoSlipWall, Opening, Symmetry)
+from solver.regularization import RegularisedLaw, Scales
+from solver.rheology import PARAMETER_NAMES
 from solver.wellposedness import barker_gray_ufl, ill_posed_ufl
+
+if TYPE_CHECKING:
+    from solver.case import SolverOptions
+
 
 class DomainMesh(Protocol):
     """What the forms need from a mesh builder (meshes.DomainMesh satisfies it)."""
@@ -84,137 +81,38 @@ class DomainMesh(Protocol):
     boundaries: dict[str, int]
 
 
-@dataclass(slots=True)
-class Material:
-    """Grains and gravity, SI."""
-
-    grain_diameter: float
-    grain_density: float
-    rheology: Rheology
-    gravity: tuple[float, float] = (0.0, -9.81)
+ELEMENTS: dict[str, tuple[int, int]] = {"taylor_hood": (2, 1), "p1p1": (1, 1)}
+"""(velocity degree, pressure degree) of each velocity/pressure pair."""
 
 
-@dataclass(slots=True)
-class CoulombWall:
-    """Coulomb friction, eq. (culomb): tau_w = tan(delta) sigma_w, imposed by Nitsche."""
-
-    friction_angle_deg: float
-
-    @property
-    def tan_delta(self) -> float:
-        return math.tan(math.radians(self.friction_angle_deg))
-
-
-@dataclass(slots=True)
-class NoSlipWall:
-    """u = 0 (Dirichlet): a layer of grains glued to the wall."""
-
-
-@dataclass(slots=True)
-class Symmetry:
-    """Axis-aligned symmetry line: velocity component ``component`` (0 = x) is 0."""
-
-    component: int = 0
-
-
-@dataclass(slots=True)
-class Opening:
-    """Boundary the grains cross: normal traction -(normal_stress + lambda) n.
-
-    normal_stress is compressive (> 0 pushes on the grains, e.g. a surcharge on a top);
-    flow_rate_multiplier adds the global unknown lambda (fixed by a FlowRate);
-    zero_velocity_components are held at 0 by Dirichlet conditions (0 = u_x).
-    """
-
-    normal_stress: float = 0.0
-    flow_rate_multiplier: bool = False
-    zero_velocity_components: tuple[int, ...] = ()
-
-
-@dataclass(slots=True)
-class FlowRate:
-    """Mass flux out through ``boundary`` = mass_flow_rate [kg/(m s)] of the solved domain."""
-
-    boundary: str
-    mass_flow_rate: float
-
-
-BoundaryCondition = CoulombWall | NoSlipWall | Symmetry | Opening
-
-
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True)
 class FormOptions:
-    """Discretisation and regularisation choices (defaults used by the chute runs).
+    """Discretisation and regularisation choices; the keys and defaults are the case
+    schema's ``solver`` section (``from_solver``): docs/case-file.md."""
 
-    element: velocity/pressure pair, a key of ``ELEMENTS``: "taylor_hood" (P2/P1,
-        inf-sup stable) or "p1p1" (equal-order P1/P1, stabilised by the Brezzi-Pitkaranta
-        term of ``_equal_order_stabilization`` with coefficient equal_order_stabilization).
+    element: str
+    equal_order_stabilization: float
+    quadrature_degree: int
+    nitsche_penalty: float
+    friction_threshold: str
+    inertia: bool
+    eps_hat: float                 # regularisation the forms start at (the walk changes it)
+    eps_u_hat: float
+    pressure_floor_hat: float
+    pressure_stabilization: float
+    inertial_number_cap: float
 
-    quadrature_degree: on dx and ds for every form (the coefficients are not polynomial;
-        residual and Jacobian must use the same rule for quadratic Newton convergence).
-    nitsche_penalty: gamma_N in gamma_N eta / h_n (h_n = 2|K|/|F|, the cell height over
-        the wall facet, right on anisotropic wall-refined cells).
-    nitsche_theta: 0 incomplete (default), 1 symmetric, -1 skew-symmetric adjoint term
-        (viscous part); a fem.Constant, switch at run time.
-    friction_threshold: sigma_n in the Coulomb law, "stress" (-n.sigma.n) or "nitsche"
-        (-n.sigma.n + gamma_N eta/h_n u.n); see the module docstring.
-    inertia: include rho (grad u) u (a fem.Constant 0/1).
-    eps_hat, eps_u_hat: initial regularisation (the Newton driver changes them).
-    pressure_floor_hat: p_floor / (rho_p |g| d).
-    pressure_stabilization: gamma_p of the continuous-interior-penalty term on the mass
-        equation (see ``_pressure_stabilization``); 0 switches it off (a fem.Constant).
-    inertial_number_cap: I_max of the smooth cap I / (1 + (I/I_max)^8)^(1/8) on the
-        inertial number that F^-1 turns into phi (a fem.Constant). Where p vanishes (a
-        traction-free orifice and its edges) I grows without bound and the Pouliquen phi =
-        phi_max - (phi_max - phi_min) I turns negative; the cap (default 1.5, just past
-        the I = 1 where the preset reaches phi_min) keeps phi >= phi_max - 1.5 (phi_max -
-        phi_min) and changes nothing in dense flow (relative (I/I_max)^8 / 8: 1e-9 at the
-        chutes' I = 0.15).
-    """
-
-    element: str = "taylor_hood"
-    equal_order_stabilization: float = 0.1
-    quadrature_degree: int = 6
-    nitsche_penalty: float = 20.0
-    nitsche_theta: float = 0.0
-    friction_threshold: str = "stress"
-    inertia: bool = True
-    eps_hat: float = 1e-2
-    eps_u_hat: float = 1e-2
-    pressure_floor_hat: float = 1e-2
-    pressure_stabilization: float = 0.0
-    inertial_number_cap: float = 1.5
-
-
-@dataclass(slots=True)
-class LoadPath:
-    """A continuation in loads, walked after the regularisation has reached its end.
-
-    The ``constants`` (e.g. ``GranularForms.boundary_constants["inlet"]``, a surcharge)
-    move linearly from ``start`` to ``end`` as t goes from 0 to 1: the regularisation is
-    walked at t = 0, where the problem is easy (e.g. a developing chute loaded at its
-    saturated pressure is fully developed), down to ``eps_hat`` (or to its final value if
-    that is larger); t is walked there, then the regularisation to its end at t = 1.
-    Steps in t: ``first_step``, doubled after easy ones up to ``max_step``, halved after
-    failures down to ``min_step`` (see ``solver.newton.ContinuationSolver``).
-    """
-
-    constants: list[fem.Constant]
-    start: list[float]
-    end: list[float]
-    label: str = "load"
-    eps_hat: float | None = 1e-4
-    first_step: float = 0.25
-    max_step: float = 0.5
-    min_step: float = 1.0 / 256
-    max_stages: int = 60
-
-    def set(self, t: float) -> None:
-        for constant, a, b in zip(self.constants, self.start, self.end, strict=True):
-            constant.value = a + t * (b - a)
-
-    def values(self, t: float) -> list[float]:
-        return [a + t * (b - a) for a, b in zip(self.start, self.end, strict=True)]
+    @classmethod
+    def from_solver(cls, s: SolverOptions) -> FormOptions:
+        """The options of a case's ``solver`` section, starting at the walk's first eps."""
+        r = s.regularization
+        return cls(element=s.element, equal_order_stabilization=s.equal_order_stabilization,
+                   quadrature_degree=s.quadrature_degree, nitsche_penalty=s.nitsche_penalty,
+                   friction_threshold=s.friction_threshold, inertia=s.inertia,
+                   eps_hat=s.continuation.start, eps_u_hat=s.continuation.start,
+                   pressure_floor_hat=r.pressure_floor,
+                   pressure_stabilization=s.pressure_stabilization,
+                   inertial_number_cap=r.inertial_number_cap)
 
 
 @dataclass
@@ -234,7 +132,7 @@ class GranularForms:
     boundary_constants: dict[str, fem.Constant] = field(default_factory=dict)
     """tan(delta) of each Coulomb wall, normal stress of each opening (by boundary name)."""
     load_path: LoadPath | None = None
-    """Optional continuation in loads after the regularisation walk (set by the guess)."""
+    """Optional continuation in loads inside the regularisation walk (set by the guess)."""
     preconditioner: list[list[ufl.Form | None]] | None = None
     """Block matrix the iterative linear solver builds its preconditioner from
     (``_preconditioner``); the Jacobian itself is the derivative of ``residual``."""
@@ -250,13 +148,18 @@ class GranularForms:
         return sum(f.function_space.dofmap.index_map.size_global
                    * f.function_space.dofmap.index_map_bs for f in self.unknowns)
 
+    @property
+    def scales(self) -> Scales:
+        """The problem's magnitudes (floats)."""
+        c = self.constants
+        return Scales(float(c["grain_diameter"].value), float(c["grain_density"].value),
+                      float(np.linalg.norm(c["gravity"].value)))
+
     def unknown_scales(self) -> list[float]:
         """Magnitudes that make the unknowns dimensionless: sqrt(|g| d) for u, rho_p |g| d
         for p and lambda (Newton's step test uses them)."""
-        g = float(np.linalg.norm(self.constants["gravity"].value))
-        d = float(self.constants["grain_diameter"].value)
-        stress = float(self.constants["grain_density"].value) * g * d
-        return [math.sqrt(g * d), stress, stress][:len(self.unknowns)]
+        scales = self.scales
+        return [scales.velocity, scales.stress, scales.stress][:len(self.unknowns)]
 
     def set_regularization(self, eps_hat: float, eps_u_hat: float) -> None:
         self.constants["eps_hat"].value = eps_hat
@@ -265,6 +168,13 @@ class GranularForms:
     @property
     def regularization(self) -> tuple[float, float]:
         return float(self.constants["eps_hat"].value), float(self.constants["eps_u_hat"].value)
+
+    def finish_load_path(self) -> None:
+        """Put the load path's loads at their end (t = 1) and drop the path: the state is
+        a solution of the case's own loads."""
+        if self.load_path is not None:
+            self.load_path.set(1.0)
+            self.load_path = None
 
     def assemble_mass_flux(self, boundary: str) -> float:
         """Mass flux out through ``boundary`` [kg/(m s)], summed over ranks."""
@@ -280,16 +190,135 @@ class GranularForms:
             f.x.array[:] = values
 
 
-ELEMENTS: dict[str, tuple[int, int]] = {"taylor_hood": (2, 1), "p1p1": (1, 1)}
-"""(velocity degree, pressure degree) of each velocity/pressure pair."""
+@dataclass
+class _Terms:
+    """The UFL objects every term builder uses: unknowns, tests, measures and the law."""
+
+    mesh: dolfinx.mesh.Mesh
+    facet_tags: dolfinx.mesh.MeshTags
+    spaces: list[fem.FunctionSpace]
+    unknowns: list[fem.Function]          # u, p (, lambda)
+    tests: tuple
+    trials: tuple
+    c: dict[str, fem.Constant]
+    law: RegularisedLaw
+    options: FormOptions
+    dx: ufl.Measure = field(init=False)
+    ds: ufl.Measure = field(init=False)
+    fields: dict[str, Any] = field(init=False)
+
+    def __post_init__(self) -> None:
+        metadata = {"quadrature_degree": self.options.quadrature_degree}
+        self.dx = ufl.Measure("dx", domain=self.mesh, metadata=metadata)
+        self.ds = ufl.Measure("ds", domain=self.mesh, subdomain_data=self.facet_tags,
+                              metadata=metadata)
+        self.fields = _constitutive_fields(self.law, self.u, self.p)
+
+    @property
+    def u(self) -> fem.Function:
+        return self.unknowns[0]
+
+    @property
+    def p(self) -> fem.Function:
+        return self.unknowns[1]
+
+    @property
+    def n(self) -> ufl.FacetNormal:
+        return ufl.FacetNormal(self.mesh)
+
+    def sigma(self, w: Any, r: Any) -> Any:
+        """sigma = -r I + 2 eta D(w), eq. (mod3) with the viscosity (eta2)."""
+        eta = self.fields["viscosity"]
+        return -r * ufl.Identity(self.mesh.geometry.dim) + 2 * eta * ufl.sym(ufl.grad(w))
 
 
-def _constant(mesh: dolfinx.mesh.Mesh, value) -> fem.Constant:
+def _constitutive_fields(law: RegularisedLaw, u: Any, p: Any) -> dict[str, Any]:
+    """The law at (u, p): eqs. (EoS), (eta2), (hyps) regularised (solver.regularization)."""
+    D = ufl.sym(ufl.grad(u))
+    shear_rate_squared = 2 * ufl.inner(D, D)
+    shear_rate_eps = law.shear_rate(shear_rate_squared)
+    p_plus = law.floored_pressure(p)
+    inertial_number = law.inertial_number(shear_rate_eps, p_plus)
+    phi = law.solid_fraction(inertial_number)
+    friction = law.friction(phi)
+    return {"shear_rate": ufl.sqrt(shear_rate_squared), "regularized_shear_rate": shear_rate_eps,
+            "floored_pressure": p_plus, "inertial_number": inertial_number,
+            "solid_fraction": phi, "friction": friction,
+            "viscosity": law.viscosity(p_plus, friction, shear_rate_eps),
+            "density": law.grain_density * phi}
+
+
+def _constant(mesh: dolfinx.mesh.Mesh, value: Any) -> fem.Constant:
     return fem.Constant(mesh, np.asarray(value, dtype=dolfinx.default_scalar_type))
 
 
-def _pressure_stabilization(gamma_p, rh: Rheology, constants, inertial_number, rho_p, p_plus, u,
-                            eps_u, p, q, mesh, metadata) -> ufl.Form:
+def _constants(mesh: dolfinx.mesh.Mesh, grains: Grains, options: FormOptions
+               ) -> dict[str, fem.Constant]:
+    """Every number of the forms that may change at run time (no recompilation)."""
+    rh = grains.rheology
+    values = {name: getattr(rh, name) for name in PARAMETER_NAMES}
+    values.update(grain_diameter=grains.grain_diameter, grain_density=grains.grain_density,
+                  gravity=grains.gravity, eps_hat=options.eps_hat,
+                  eps_u_hat=options.eps_u_hat, pressure_floor_hat=options.pressure_floor_hat,
+                  nitsche_penalty=options.nitsche_penalty,
+                  inertia=1.0 if options.inertia else 0.0,
+                  pressure_stabilization=options.pressure_stabilization,
+                  inertial_number_cap=options.inertial_number_cap,
+                  equal_order_stabilization=options.equal_order_stabilization)
+    return {name: _constant(mesh, value) for name, value in values.items()}
+
+
+def _law(c: dict[str, fem.Constant], grains: Grains) -> RegularisedLaw:
+    """The regularised law on the UFL constants of ``c``."""
+    return RegularisedLaw.from_dimensionless(
+        grains.rheology, _scales(c), eps_hat=c["eps_hat"], eps_u_hat=c["eps_u_hat"],
+        pressure_floor_hat=c["pressure_floor_hat"],
+        inertial_number_cap=c["inertial_number_cap"],
+        constants={name: c[name] for name in PARAMETER_NAMES})
+
+
+def _spaces(mesh: dolfinx.mesh.Mesh, element: str, with_multiplier: bool
+            ) -> list[fem.FunctionSpace]:
+    """Taylor-Hood P2/P1 or P1/P1, plus a real number for the flow-rate multiplier."""
+    cell, dtype = mesh.basix_cell(), mesh.geometry.x.dtype
+    velocity_degree, pressure_degree = ELEMENTS[element]
+    spaces = [fem.functionspace(mesh, basix.ufl.element(
+                  "Lagrange", cell, velocity_degree, shape=(mesh.geometry.dim,), dtype=dtype)),
+              fem.functionspace(mesh, basix.ufl.element("Lagrange", cell, pressure_degree,
+                                                        dtype=dtype))]
+    if with_multiplier:
+        spaces.append(fem.functionspace(mesh, basix.ufl.real_element(cell, value_shape=(),
+                                                                     dtype=dtype)))
+    return spaces
+
+
+def _momentum(t: _Terms) -> ufl.Form:
+    """Bulk momentum, eqs. (mod2)-(mod3): rho (grad u) u . v + sigma : grad v - rho g . v.
+
+    The inertia is written in the convective form rho (grad u) u. It equals the paper's
+    div(rho u (x) u) = rho (grad u) u + u div(rho u) only where div(rho u) = 0, which the
+    mass equation holds weakly (exactly for the continuous solution); the convective form
+    needs no boundary term on the openings and keeps the Jacobian's inertia block free of
+    the mass residual.
+    """
+    u, p, v = t.u, t.p, t.tests[0]
+    rho, g = t.fields["density"], t.c["gravity"]
+    return (t.c["inertia"] * rho * ufl.dot(ufl.dot(ufl.grad(u), u), v)
+            + ufl.inner(t.sigma(u, p), ufl.grad(v)) - rho * ufl.dot(g, v)) * t.dx
+
+
+def _mass(t: _Terms) -> ufl.Form:
+    """Bulk mass, eq. (mod1): -rho u . grad q (div(rho u) = 0 integrated by parts; the
+    openings add their flux), plus the pressure stabilisations."""
+    u, q = t.u, t.tests[1]
+    mass = -t.fields["density"] * ufl.dot(u, ufl.grad(q)) * t.dx + _pressure_stabilization(t)
+    velocity_degree, pressure_degree = ELEMENTS[t.options.element]
+    if velocity_degree == pressure_degree:
+        mass += _equal_order_stabilization(t)
+    return mass
+
+
+def _pressure_stabilization(t: _Terms) -> ufl.Form:
     """Continuous interior penalty on the pressure gradient's jumps, for the mass equation.
 
     Through the EoS the density depends on p (rho = rho_p F^-1(I), I ~ p^(-1/2)), so the
@@ -304,17 +333,20 @@ def _pressure_stabilization(gamma_p, rh: Rheology, constants, inertial_number, r
     damps them and vanishes where p is linear across the facets (exactly in a fully
     developed chute, p uniform); it is weakly consistent, O(h^2 |grad grad p|) per facet.
     """
-    I_var = ufl.variable(inertial_number)
-    dphi_dI = ufl.diff(rh.F_inverse(I_var, backend="ufl", constants=constants), I_var)
-    speed = ufl.sqrt(ufl.dot(u, u) + eps_u * eps_u)
-    beta = rho_p * abs(dphi_dI) * inertial_number / (2 * p_plus) * speed
-    h_f = ufl.FacetArea(mesh)
-    dS = ufl.Measure("dS", domain=mesh, metadata=metadata)
-    return gamma_p * h_f("+") * h_f("+") * ufl.avg(beta) \
-        * ufl.inner(ufl.jump(ufl.grad(p)), ufl.jump(ufl.grad(q))) * dS
+    f, law = t.fields, t.law
+    I_var = ufl.variable(f["inertial_number"])
+    dphi_dI = ufl.diff(law.rheology.F_inverse(I_var, backend="ufl", constants=law.constants),
+                       I_var)
+    speed = ufl.sqrt(ufl.dot(t.u, t.u) + law.eps_u * law.eps_u)
+    beta = law.grain_density * abs(dphi_dI) * f["inertial_number"] \
+        / (2 * f["floored_pressure"]) * speed
+    h_f = ufl.FacetArea(t.mesh)
+    dS = ufl.Measure("dS", domain=t.mesh, metadata=t.dx.metadata())
+    return t.c["pressure_stabilization"] * h_f("+") * h_f("+") * ufl.avg(beta) \
+        * ufl.inner(ufl.jump(ufl.grad(t.p)), ufl.jump(ufl.grad(t.tests[1]))) * dS
 
 
-def _equal_order_stabilization(alpha, rho, eta, p, q, mesh, dx) -> ufl.Form:
+def _equal_order_stabilization(t: _Terms) -> ufl.Form:
     """Brezzi-Pitkaranta term for equal-order P1/P1, added to the mass equation:
 
         alpha sum_K int_K rho h_K^2 / eta grad p . grad q dx
@@ -325,232 +357,199 @@ def _equal_order_stabilization(alpha, rho, eta, p, q, mesh, dx) -> ufl.Form:
     Pitkaranta 1984). It is consistent to O(h) only, and exact where grad p = 0 (the
     fully developed chute: p uniform, so the verification against 1D is unaffected).
     """
-    h = ufl.CellDiameter(mesh)
-    return alpha * rho * h * h / eta * ufl.inner(ufl.grad(p), ufl.grad(q)) * dx
+    h = ufl.CellDiameter(t.mesh)
+    return t.c["equal_order_stabilization"] * t.fields["density"] * h * h \
+        / t.fields["viscosity"] * ufl.inner(ufl.grad(t.p), ufl.grad(t.tests[1])) * t.dx
 
 
-def _preconditioner(residual: list[ufl.Form], unknowns: list[fem.Function],
-                    trials: tuple, weighted_mass: ufl.Form,
-                    multiplier_mass: ufl.Form | None, friction_secant: ufl.Form | None
-                    ) -> list[list[ufl.Form | None]]:
+def _coulomb_wall(t: _Terms, tag: int, tan_delta: fem.Constant
+                  ) -> tuple[ufl.Form, ufl.Form]:
+    """Nitsche's Coulomb wall, eq. (culomb) (module docstring): the momentum terms, and
+    the secant (Picard) friction tan(delta) sigma_n+ (du_t . v_t) / |u_t|_eps_u that the
+    iterative solver's preconditioner uses (``_preconditioner``)."""
+    u, p, v, n = t.u, t.p, t.tests[0], t.n
+    eta = t.fields["viscosity"]
+    sigma_nn = ufl.dot(n, ufl.dot(t.sigma(u, p), n))
+    u_n, v_n = ufl.dot(u, n), ufl.dot(v, n)
+    u_t, v_t = u - u_n * n, v - v_n * n
+    h_n = 2 * ufl.CellVolume(t.mesh) / ufl.FacetArea(t.mesh)   # cell height over the facet
+    penalty = t.c["nitsche_penalty"] * eta / h_n * u_n
+    threshold = -sigma_nn + (penalty if t.options.friction_threshold == "nitsche" else 0)
+    compressive = t.law.floored_pressure(threshold)            # sigma_n >= 0
+    slip_factor = t.law.slip_factor(ufl.dot(u_t, u_t))
+    ds = t.ds(tag)
+    momentum = (-sigma_nn * v_n                                # consistency
+                + penalty * v_n                                # penalty
+                + tan_delta * compressive * slip_factor * ufl.dot(u_t, v_t)) * ds   # culomb
+    du_t = t.trials[0] - ufl.dot(t.trials[0], n) * n
+    secant = tan_delta * compressive * slip_factor * ufl.dot(du_t, v_t) * ds
+    return momentum, secant
+
+
+def _opening(t: _Terms, tag: int, bc: Opening, normal_stress: fem.Constant
+             ) -> tuple[ufl.Form, ufl.Form, ufl.Form]:
+    """An opening: the normal load -(s + lambda) n on the momentum, the mass flux
+    rho (u . n) q on the mass equation, and the outward mass flux form."""
+    lam = t.unknowns[2] if bc.flow_rate_multiplier else None
+    load = normal_stress if lam is None else normal_stress + lam
+    flux = t.fields["density"] * ufl.dot(t.u, t.n)
+    ds = t.ds(tag)
+    return load * ufl.dot(t.tests[0], t.n) * ds, flux * t.tests[1] * ds, flux * ds
+
+
+def _flow_rate(t: _Terms, tag: int, flow_rate: FlowRate) -> ufl.Form:
+    """int_outlet (rho u . n - Mdot / |outlet|) mu ds: the flux out equals Mdot_domain."""
+    one = _constant(t.mesh, 1.0) * t.ds(tag)
+    length = t.mesh.comm.allreduce(fem.assemble_scalar(fem.form(one)))
+    t.c["mass_flow_rate"] = _constant(t.mesh, flow_rate.mass_flow_rate)
+    t.c["flow_rate_length"] = _constant(t.mesh, length)
+    return (t.fields["density"] * ufl.dot(t.u, t.n)
+            - t.c["mass_flow_rate"] / t.c["flow_rate_length"]) * t.tests[2] * t.ds(tag)
+
+
+def _dirichlet(space: fem.FunctionSpace, facets: np.ndarray,
+               components: tuple[int, ...] | None) -> list[fem.DirichletBC]:
+    """u = 0 on ``facets`` (components None), or the listed components of u = 0."""
+    fdim = space.mesh.topology.dim - 1
+    if components is None:
+        dofs = fem.locate_dofs_topological(space, fdim, facets)
+        zero = np.zeros(space.mesh.geometry.dim, dtype=dolfinx.default_scalar_type)
+        return [fem.dirichletbc(zero, dofs, space)]
+    return [fem.dirichletbc(dolfinx.default_scalar_type(0),
+                            fem.locate_dofs_topological(space.sub(k), fdim, facets),
+                            space.sub(k)) for k in components]
+
+
+@dataclass
+class _Boundaries:
+    """What the boundary conditions add: momentum and mass terms, Dirichlet conditions,
+    flux forms, constants and the preconditioner's secant friction."""
+
+    momentum: list[ufl.Form] = field(default_factory=list)
+    mass: list[ufl.Form] = field(default_factory=list)
+    bcs: list[fem.DirichletBC] = field(default_factory=list)
+    mass_flux: dict[str, ufl.Form] = field(default_factory=dict)
+    constants: dict[str, fem.Constant] = field(default_factory=dict)
+    friction_secant: list[ufl.Form] = field(default_factory=list)
+
+
+def _boundary_terms(t: _Terms, domain: DomainMesh,
+                    conditions: dict[str, BoundaryCondition]) -> _Boundaries:
+    """Each named boundary's condition (module docstring) as terms and Dirichlet data."""
+    out, V = _Boundaries(), t.spaces[0]
+    for name, bc in conditions.items():
+        tag = domain.boundaries[name]
+        facets = domain.facet_tags.find(tag)
+        if isinstance(bc, CoulombWall):
+            out.constants[name] = _constant(t.mesh, bc.tan_delta)
+            momentum, secant = _coulomb_wall(t, tag, out.constants[name])
+            out.momentum.append(momentum)
+            out.friction_secant.append(secant)
+        elif isinstance(bc, NoSlipWall):
+            out.bcs += _dirichlet(V, facets, None)
+        elif isinstance(bc, Symmetry):
+            out.bcs += _dirichlet(V, facets, (bc.component,))
+        elif isinstance(bc, Opening):
+            out.constants[name] = _constant(t.mesh, bc.normal_stress)
+            momentum, mass, out.mass_flux[name] = _opening(t, tag, bc, out.constants[name])
+            out.momentum.append(momentum)
+            out.mass.append(mass)
+            out.bcs += _dirichlet(V, facets, bc.zero_velocity_components)
+        else:
+            raise TypeError(f"unknown boundary condition {bc!r} on {name!r}")
+    return out
+
+
+def _preconditioner(t: _Terms, residual: list[ufl.Form], secant: list[ufl.Form],
+                    momentum_scale: Any, mass_scale: Any) -> list[list[ufl.Form | None]]:
     """Preconditioning matrix for a Schur-complement factorisation [[A, B], [C, D]] of the
     Jacobian, split velocity | (pressure, multiplier): the Jacobian blocks, plus
 
     * on the pressure-pressure block, the pressure mass matrix weighted by 1/(2 eta) (in
       the mass equation's scale, times rho): the Schur complement D - C A^-1 B of viscous
-      flow, -div(2 eta D(u)) + grad p, is spectrally equivalent to it (the
-      Elman-Silvester-Wathen approximation; for a viscosity varying over decades, with the
-      viscosity inside the integral: Grinevich & Olshanskii 2009). The Jacobian's own
-      pressure block D (the compressibility: d rho/d p transports p along the
-      streamlines) is kept: where the plug's eta is huge the weighted mass is tiny and D
-      dominates. Measured on the fully developed chute at eps_hat = 1e-6 (2.7e3 dofs,
-      exact D - C A^-1 B): generalised eigenvalues in [0.5, 1.8] with it, [0.8, 3.6]
-      without D, but without D the Krylov solve fails on the default mesh;
+      flow is spectrally equivalent to it (Elman-Silvester-Wathen; for a viscosity varying
+      over decades, with the viscosity inside the integral: Grinevich & Olshanskii 2009).
+      The Jacobian's own pressure block D (the compressibility) is kept: where the plug's
+      eta is huge the weighted mass is tiny and D dominates;
     * on the multiplier (a uniform end stress, which acts on the velocity like a uniform
       pressure shift), the same weighted mass of the uniform pressure, 1^T M 1;
-    * on the velocity block, the secant (Picard) Coulomb friction tan(delta) sigma_n /
-      |u_t|_eps (u_t . v_t) beside the Jacobian's tangent. A slipping wall's tangent,
-      tan(delta) sigma_n eps_u^2 / |u_t|^3, is nearly zero, so the Jacobian's velocity
-      block is nearly singular along the chute (a rigid translation costs nothing; only
-      the flow-rate constraint fixes it): its inverse in the factorisation then
-      amplifies round-off (one block solve with exact blocks missed the flow-rate row by
-      1e3 relative). The secant term fixes the translation in the preconditioner only.
+    * on the velocity block, the secant (Picard) Coulomb friction beside the Jacobian's
+      tangent: a slipping wall's tangent is nearly zero, which leaves the velocity block
+      nearly singular along a chute (a rigid translation costs nothing).
+    Measurements behind these choices: docs/decisions/iterative-preconditioner.md.
     """
-    blocks = [list(row) for row in derivative_block(residual, unknowns, list(trials))]
-    if friction_secant is not None:
-        blocks[0][0] = blocks[0][0] + friction_secant
-    blocks[1][1] = blocks[1][1] + weighted_mass
-    if multiplier_mass is not None:
-        blocks[2][2] = multiplier_mass
+    blocks = [list(row) for row in derivative_block(residual, t.unknowns, list(t.trials))]
+    if secant:
+        blocks[0][0] = blocks[0][0] + momentum_scale * sum(secant[1:], secant[0])
+    weight = mass_scale * t.fields["density"] / (2 * t.fields["viscosity"])
+    blocks[1][1] = blocks[1][1] + weight * t.trials[1] * t.tests[1] * t.dx
+    if len(t.unknowns) == 3:
+        blocks[2][2] = weight * t.trials[2] * t.tests[2] * t.dx
     return blocks
 
 
-def build_problem(domain: DomainMesh, material: Material,
-                  boundary_conditions: dict[str, BoundaryCondition],
-                  flow_rate: FlowRate | None = None,
-                  options: FormOptions | None = None) -> GranularForms:
-    """Assemble the UFL residual of the model on ``domain`` (see the module docstring)."""
-    options = options or FormOptions()
-    mesh = domain.mesh
-    unknown = set(boundary_conditions) - set(domain.boundaries)
+def _derived(t: _Terms) -> dict[str, ufl.core.expr.Expr]:
+    """Fields written with the solution; the Barker-Gray criterion of the local mu(I) law
+    at the run's I (ill-posed where C >= 0), and its 0/1 indicator on the sheared region."""
+    f, law = t.fields, t.law
+    names = ("solid_fraction", "inertial_number", "shear_rate", "regularized_shear_rate",
+             "viscosity", "friction", "density")
+    derived = {name: f[name] for name in names}
+    derived["barker_gray"] = barker_gray_ufl(law.rheology, f["inertial_number"], law.constants)
+    derived["ill_posed"] = ill_posed_ufl(law.rheology, f["inertial_number"], law.constants)
+    return derived
+
+
+def _check(domain: DomainMesh, conditions: dict[str, BoundaryCondition],
+           flow_rate: FlowRate | None, options: FormOptions) -> bool:
+    """Raise ValueError on an inconsistent problem; True if it has a flow-rate multiplier."""
+    unknown = set(conditions) - set(domain.boundaries)
     if unknown:
         raise ValueError(f"boundaries {sorted(unknown)} are not in the mesh "
                          f"(it has {sorted(domain.boundaries)})")
-    if flow_rate is not None:
-        outlet = boundary_conditions.get(flow_rate.boundary)
-        if not isinstance(outlet, Opening):
-            raise ValueError(f"flow rate boundary {flow_rate.boundary!r} must be an Opening")
+    if flow_rate is not None and not isinstance(conditions.get(flow_rate.boundary), Opening):
+        raise ValueError(f"flow rate boundary {flow_rate.boundary!r} must be an Opening")
     with_multiplier = any(isinstance(bc, Opening) and bc.flow_rate_multiplier
-                          for bc in boundary_conditions.values())
+                          for bc in conditions.values())
     if with_multiplier != (flow_rate is not None):
         raise ValueError("an Opening with flow_rate_multiplier needs a FlowRate, and back")
-
     if options.friction_threshold not in ("stress", "nitsche"):
         raise ValueError(f"friction_threshold {options.friction_threshold!r}: stress or nitsche")
     if options.element not in ELEMENTS:
         raise ValueError(f"element {options.element!r} is not one of {sorted(ELEMENTS)}")
+    return with_multiplier
 
-    # Spaces: Taylor-Hood P2/P1 or P1/P1, plus a real number for the flow-rate multiplier
-    cell, gdim, fdim = mesh.basix_cell(), mesh.geometry.dim, mesh.topology.dim - 1
-    dtype = mesh.geometry.x.dtype
-    velocity_degree, pressure_degree = ELEMENTS[options.element]
-    V = fem.functionspace(mesh, basix.ufl.element("Lagrange", cell, velocity_degree,
-                                                  shape=(gdim,), dtype=dtype))
-    Q = fem.functionspace(mesh, basix.ufl.element("Lagrange", cell, pressure_degree,
-                                                  dtype=dtype))
-    spaces = [V, Q]
-    if with_multiplier:
-        spaces.append(fem.functionspace(mesh, basix.ufl.real_element(cell, value_shape=(),
-                                                                     dtype=dtype)))
+
+def build_problem(domain: DomainMesh, grains: Grains,
+                  conditions: dict[str, BoundaryCondition],
+                  flow_rate: FlowRate | None = None, *, options: FormOptions) -> GranularForms:
+    """The UFL residual of the model on ``domain`` (see the module docstring)."""
+    mesh = domain.mesh
+    spaces = _spaces(mesh, options.element, _check(domain, conditions, flow_rate, options))
     W = ufl.MixedFunctionSpace(*spaces)
-    tests = ufl.TestFunctions(W)
-    trials = ufl.TrialFunctions(W)
-    u, p = fem.Function(V, name="velocity"), fem.Function(Q, name="pressure")
-    v, q = tests[0], tests[1]
-    lam = fem.Function(spaces[2], name="end_stress") if with_multiplier else None
-    mu = tests[2] if with_multiplier else None
-
-    # Constants (changed at run time without recompiling)
-    rh = material.rheology
-    c = {name: _constant(mesh, getattr(rh, name)) for name in PARAMETER_NAMES}
-    c.update(grain_diameter=_constant(mesh, material.grain_diameter),
-             grain_density=_constant(mesh, material.grain_density),
-             gravity=_constant(mesh, material.gravity),
-             eps_hat=_constant(mesh, options.eps_hat),
-             eps_u_hat=_constant(mesh, options.eps_u_hat),
-             pressure_floor_hat=_constant(mesh, options.pressure_floor_hat),
-             nitsche_penalty=_constant(mesh, options.nitsche_penalty),
-             nitsche_theta=_constant(mesh, options.nitsche_theta),
-             inertia=_constant(mesh, 1.0 if options.inertia else 0.0),
-             pressure_stabilization=_constant(mesh, options.pressure_stabilization),
-             inertial_number_cap=_constant(mesh, options.inertial_number_cap),
-             equal_order_stabilization=_constant(mesh, options.equal_order_stabilization))
-    rheology_constants = {name: c[name] for name in PARAMETER_NAMES}
-    d, rho_p, g = c["grain_diameter"], c["grain_density"], c["gravity"]
-    g_abs = ufl.sqrt(ufl.dot(g, g))
-    eps = c["eps_hat"] * ufl.sqrt(g_abs / d)              # shear-rate scale sqrt(g/d)
-    eps_u = c["eps_u_hat"] * ufl.sqrt(g_abs * d)           # velocity scale sqrt(g d)
-    p_floor = c["pressure_floor_hat"] * rho_p * g_abs * d  # stress scale rho_p g d
-
-    def smooth_floor(x):
-        """(x + sqrt(x^2 + p_floor^2))/2: x for x >> p_floor, > 0 always.
-
-        Written without cancellation for x < 0 (p_floor^2 / (2 (sqrt(..) - x))), so a
-        Newton iterate with a very negative pressure cannot produce 0 and then Inf.
-        """
-        root = ufl.sqrt(x * x + p_floor * p_floor)
-        return ufl.conditional(ufl.ge(x, 0), 0.5 * (x + root),
-                               0.5 * p_floor * p_floor / (root - x))
-
-    # Constitutive relations
-    D = ufl.sym(ufl.grad(u))
-    shear_rate = ufl.sqrt(2 * ufl.inner(D, D))
-    shear_rate_eps = ufl.sqrt(2 * ufl.inner(D, D) + eps * eps)
-    p_plus = smooth_floor(p)
-    inertial_number = d * shear_rate_eps * ufl.sqrt(rho_p / p_plus)           # EoS
-    # smooth cap I_max of the inertial number fed to F^-1 (dense-flow range; see FormOptions)
-    capped = inertial_number / (1 + (inertial_number / c["inertial_number_cap"]) ** 8) ** 0.125
-    phi = rh.F_inverse(capped, backend="ufl", constants=rheology_constants)
-    friction = rh.G(phi, backend="ufl", constants=rheology_constants)       # hyps
-    eta = p_plus * friction / shear_rate_eps                                 # eta2
-    rho = rho_p * phi
-    identity = ufl.Identity(gdim)
-
-    def sigma(w, r):
-        return -r * identity + 2 * eta * ufl.sym(ufl.grad(w))
-
-    metadata = {"quadrature_degree": options.quadrature_degree}
-    dx = ufl.Measure("dx", domain=mesh, metadata=metadata)
-    ds = ufl.Measure("ds", domain=mesh, subdomain_data=domain.facet_tags, metadata=metadata)
-    n = ufl.FacetNormal(mesh)
-    h_n = 2 * ufl.CellVolume(mesh) / ufl.FacetArea(mesh)
-
-    # Bulk: momentum (mod2)-(mod3) and mass (mod1)
-    momentum = (c["inertia"] * rho * ufl.dot(ufl.dot(ufl.grad(u), u), v)
-                + ufl.inner(sigma(u, p), ufl.grad(v)) - rho * ufl.dot(g, v)) * dx
-    mass = -rho * ufl.dot(u, ufl.grad(q)) * dx
-    mass += _pressure_stabilization(c["pressure_stabilization"], rh, rheology_constants,
-                                    inertial_number, rho_p, p_plus, u, eps_u, p, q, mesh, metadata)
-    if velocity_degree == pressure_degree:
-        mass += _equal_order_stabilization(c["equal_order_stabilization"], rho, eta, p, q, mesh, dx)
-    constraint = None
-
-    friction_secant = None     # Picard Coulomb friction, for the preconditioner only
-    bcs: list[fem.DirichletBC] = []
-    boundary_constants: dict[str, fem.Constant] = {}
-    mass_flux: dict[str, ufl.Form] = {}
-    for name, bc in boundary_conditions.items():
-        tag = domain.boundaries[name]
-        facets = domain.facet_tags.find(tag)
-        if isinstance(bc, CoulombWall):
-            tan_delta = _constant(mesh, bc.tan_delta)
-            boundary_constants[name] = tan_delta
-            sigma_nn = ufl.dot(n, ufl.dot(sigma(u, p), n))
-            u_n, v_n = ufl.dot(u, n), ufl.dot(v, n)
-            u_t, v_t = u - u_n * n, v - v_n * n
-            penalty = c["nitsche_penalty"] * eta / h_n * u_n
-            threshold = -sigma_nn + (penalty if options.friction_threshold == "nitsche" else 0)
-            compressive = smooth_floor(threshold)                            # sigma_n >= 0
-            momentum += (
-                -sigma_nn * v_n                                              # consistency
-                - c["nitsche_theta"] * 2 * eta * ufl.dot(n, ufl.dot(ufl.sym(ufl.grad(v)), n)) * u_n
-                + penalty * v_n                                              # penalty
-                + tan_delta * compressive * ufl.dot(u_t, v_t)
-                / ufl.sqrt(ufl.dot(u_t, u_t) + eps_u * eps_u)                # culomb
-            ) * ds(tag)
-            du_t = trials[0] - ufl.dot(trials[0], n) * n
-            secant = tan_delta * compressive * ufl.dot(du_t, v_t) \
-                / ufl.sqrt(ufl.dot(u_t, u_t) + eps_u * eps_u) * ds(tag)
-            friction_secant = secant if friction_secant is None else friction_secant + secant
-        elif isinstance(bc, NoSlipWall):
-            dofs = fem.locate_dofs_topological(V, fdim, facets)
-            bcs.append(fem.dirichletbc(np.zeros(gdim, dtype=dolfinx.default_scalar_type), dofs, V))
-        elif isinstance(bc, Symmetry):
-            dofs = fem.locate_dofs_topological(V.sub(bc.component), fdim, facets)
-            bcs.append(fem.dirichletbc(dolfinx.default_scalar_type(0), dofs, V.sub(bc.component)))
-        elif isinstance(bc, Opening):
-            normal_stress = _constant(mesh, bc.normal_stress)
-            boundary_constants[name] = normal_stress
-            load = normal_stress + lam if bc.flow_rate_multiplier else normal_stress
-            momentum += load * ufl.dot(v, n) * ds(tag)
-            mass += rho * ufl.dot(u, n) * q * ds(tag)
-            mass_flux[name] = rho * ufl.dot(u, n) * ds(tag)
-            for component in bc.zero_velocity_components:
-                dofs = fem.locate_dofs_topological(V.sub(component), fdim, facets)
-                bcs.append(fem.dirichletbc(dolfinx.default_scalar_type(0), dofs,
-                                           V.sub(component)))
-        else:
-            raise TypeError(f"unknown boundary condition {bc!r} on {name!r}")
-
+    names = ("velocity", "pressure", "end_stress")
+    unknowns = [fem.Function(space, name=name) for space, name in zip(spaces, names)]
+    c = _constants(mesh, grains, options)
+    t = _Terms(mesh, domain.facet_tags, spaces, unknowns, ufl.TestFunctions(W),
+               ufl.TrialFunctions(W), c, _law(c, grains), options)
+    bounds = _boundary_terms(t, domain, conditions)
+    scales = _scales(c)
+    momentum_scale, mass_scale = 1 / scales.momentum_residual, 1 / scales.mass_residual
+    total = momentum_scale * sum(bounds.momentum, _momentum(t)) \
+        + mass_scale * sum(bounds.mass, _mass(t))
     if flow_rate is not None:
-        tag = domain.boundaries[flow_rate.boundary]
-        length = mesh.comm.allreduce(fem.assemble_scalar(fem.form(_constant(mesh, 1.0) * ds(tag))))
-        c["mass_flow_rate"] = _constant(mesh, flow_rate.mass_flow_rate)
-        c["flow_rate_length"] = _constant(mesh, length)
-        constraint = (rho * ufl.dot(u, n) - c["mass_flow_rate"] / c["flow_rate_length"]) \
-            * mu * ds(tag)
-
-    momentum_scale = 1 / (rho_p * g_abs * d * d)
-    mass_scale = 1 / (rho_p * ufl.sqrt(g_abs * d) * d)
-    total = momentum_scale * momentum + mass_scale * mass
-    if constraint is not None:
-        total += mass_scale * constraint
+        total += mass_scale * _flow_rate(t, domain.boundaries[flow_rate.boundary], flow_rate)
     residual = ufl.extract_blocks(total)
-    viscous_mass = mass_scale * rho / (2 * eta)
-    preconditioner = _preconditioner(
-        residual, [f for f in (u, p, lam) if f is not None], trials,
-        weighted_mass=viscous_mass * trials[1] * q * dx,
-        multiplier_mass=viscous_mass * trials[2] * mu * dx if with_multiplier else None,
-        friction_secant=None if friction_secant is None else momentum_scale * friction_secant)
+    return GranularForms(
+        mesh=mesh, velocity=unknowns[0], pressure=unknowns[1],
+        multiplier=unknowns[2] if len(unknowns) == 3 else None, residual=residual,
+        bcs=bounds.bcs, constants=c, derived=_derived(t), mass_flux=bounds.mass_flux,
+        boundary_conditions=dict(conditions), boundary_constants=bounds.constants,
+        preconditioner=_preconditioner(t, residual, bounds.friction_secant,
+                                       momentum_scale, mass_scale))
 
-    derived = {"solid_fraction": phi, "inertial_number": inertial_number,
-               "shear_rate": shear_rate, "regularized_shear_rate": shear_rate_eps,
-               "viscosity": eta, "friction": friction, "density": rho,
-               # Barker-Gray criterion of the local mu(I) law at the run's I (ill-posed
-               # where C >= 0), and its 0/1 indicator on the sheared region
-               "barker_gray": barker_gray_ufl(rh, inertial_number, rheology_constants),
-               "ill_posed": ill_posed_ufl(rh, inertial_number, rheology_constants)}
-    return GranularForms(mesh=mesh, velocity=u, pressure=p, multiplier=lam, residual=residual,
-                         bcs=bcs, constants=c, derived=derived, mass_flux=mass_flux,
-                         boundary_conditions=dict(boundary_conditions),
-                         boundary_constants=boundary_constants, preconditioner=preconditioner)
+
+def _scales(c: dict[str, fem.Constant]) -> Scales:
+    """The problem's magnitudes as UFL expressions of its constants."""
+    g = c["gravity"]
+    return Scales(c["grain_diameter"], c["grain_density"], ufl.sqrt(ufl.dot(g, g)), "ufl")

@@ -9,7 +9,9 @@ from mpi4py import MPI
 
 from solver.case import Case
 from solver.rheology import RheologyError
-from solver.forms import GranularForms, LoadPath
+from solver.conditions import LoadPath, LoadSteps
+from solver.forms import GranularForms
+from solver.regularization import Scales
 from solver.reference import ChuteReference, RegularisedChute, regularised_chute
 from solver.scenes import Scene, janssen_length, janssen_pressure
 
@@ -37,7 +39,7 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms,
     tan_wall = case.walls.tan_delta or case.material.rheology.build().G_jammed
     if g.kind == "chute":
         b = ref.half_width
-        profile = regularised_guess(case, forms, ref) if g.fully_developed else None
+        profile = regularised_guess(case, ref) if g.fully_developed else None
         speed = (profile or ref).velocity
         forms.velocity.interpolate(lambda x: np.vstack(
             [np.zeros_like(x[0]), -speed(np.minimum(np.abs(x[0]), b))]))
@@ -69,19 +71,19 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms,
     return False
 
 
-def regularised_guess(case: Case, forms: GranularForms, reference: ChuteReference
+def regularised_guess(case: Case, reference: ChuteReference
                       ) -> RegularisedChute | None:
     """The fully developed chute's regularised 1D solution at the case's final eps, eps_u
     and pressure floor, scaled to SI as ``solver.forms`` does (eps_hat sqrt(g/d),
     eps_u_hat sqrt(g d), p_floor_hat rho_p g d); None if it cannot be built."""
-    d, g = case.material.grain_diameter, case.gravity_magnitude
+    scales = Scales(case.material.grain_diameter, case.material.grain_density,
+                    case.gravity_magnitude)
     r = case.solver.regularization
     try:
         return regularised_chute(
-            reference, eps=r.shear_rate_eps * math.sqrt(g / d),
-            eps_u=r.slip_eps * math.sqrt(g * d),
-            pressure_floor=r.pressure_floor * case.material.grain_density * g * d,
-            inertial_number_cap=float(forms.constants["inertial_number_cap"].value))
+            reference, eps=r.shear_rate_eps * scales.shear_rate,
+            eps_u=r.slip_eps * scales.velocity, pressure_floor=r.pressure_floor * scales.stress,
+            inertial_number_cap=r.inertial_number_cap)
     except (RheologyError, ValueError):
         return None
 
@@ -102,7 +104,8 @@ def orifice_load_path(case: Case, forms: GranularForms, floor_pressure: float
     if name is None or floor_pressure <= 0:
         return None
     return LoadPath(constants=[forms.boundary_constants[name]], start=[floor_pressure],
-                    end=[0.0], label=f"{name} stress", eps_hat=math.inf)
+                    end=[0.0], steps=LoadSteps.from_case(case), label=f"{name} stress",
+                    eps_hat=math.inf)
 
 
 def developing_chute_load_path(case: Case, forms: GranularForms, ref: ChuteReference,
@@ -122,4 +125,6 @@ def developing_chute_load_path(case: Case, forms: GranularForms, ref: ChuteRefer
     target = case.top.surcharge
     if inlet is None or abs(target - ref.pressure) <= tolerance * ref.pressure:
         return None
-    return LoadPath(constants=[inlet], start=[ref.pressure], end=[target], label="surcharge")
+    return LoadPath(constants=[inlet], start=[ref.pressure], end=[target],
+                    steps=LoadSteps.from_case(case), label="surcharge",
+                    eps_hat=case.solver.load_continuation.surcharge_eps_hat)

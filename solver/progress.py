@@ -1,19 +1,29 @@
-"""Newton progress on the terminal with rich: a live status line, one line per stage."""
+"""Newton progress: the callbacks a run reports to, and their terminal form (rich)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 from rich.console import Console
 
-from solver.newton import IterationEvent, StageRecord
-from solver.simulate import Progress
+from solver.snes import IterationEvent, StageRecord
+
+
+@dataclass
+class Progress:
+    """Callbacks for the terminal (rank 0 only); all optional."""
+
+    on_iteration: Callable[[IterationEvent], None] | None = None
+    on_stage: Callable[[StageRecord], None] | None = None
+    on_message: Callable[[str], None] | None = None
 
 
 @contextmanager
 def terminal_progress(console: Console, enabled: bool = True) -> Iterator[Progress]:
-    """Progress callbacks printing to ``console`` (no-ops where not ``enabled``)."""
+    """Progress callbacks printing to ``console`` (no-ops where not ``enabled``): a live
+    status line, one line per stage."""
     if not enabled:
         yield Progress()
         return

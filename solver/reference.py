@@ -45,6 +45,7 @@ from scipy.integrate import cumulative_simpson
 from scipy.interpolate import CubicHermiteSpline
 from scipy.optimize import brentq
 
+from solver.regularization import RegularisedLaw
 from solver.rheology import Rheology, RheologyError
 
 _CHEB_TOL = 1e-15
@@ -373,41 +374,36 @@ def _clustered(a: float, b: float, points: int) -> np.ndarray:
     return a + (b - a) * 0.5 * (1 - np.cos(np.linspace(0.0, np.pi, points)))
 
 
-def regularised_chute(ref: ChuteReference, *, eps: float, eps_u: float, pressure_floor: float,
-                      inertial_number_cap: float, points: int = 801,
-                      tolerance: float = 1e-13) -> RegularisedChute:
-    """The regularised 1D chute of the same case as ``ref`` (see ``RegularisedChute``).
+class _RegularisedChuteProblem:
+    """The fixed point and root searches of ``regularised_chute`` on the nodes ``y``."""
 
-    eps [1/s], eps_u [m/s] and pressure_floor [Pa] in SI, as ``solver.forms`` builds
-    them; ``points`` nodes on each of the jammed core and the band. Raises RheologyError
-    if the capped rheology cannot carry the wall's stress.
-    """
-    rh, d, rho_p, g = ref.rheology, ref.grain_diameter, ref.grain_density, ref.gravity
-    b, y_s = ref.half_width, ref.yield_distance
-    segments = [(a, c) for a, c in ((0.0, y_s), (y_s, b)) if c - a > 1e-12 * b]
-    y = np.unique(np.concatenate([_clustered(a, c, points) for a, c in segments]))
+    def __init__(self, ref: ChuteReference, law: RegularisedLaw, y: np.ndarray,
+                 tolerance: float) -> None:
+        self.ref, self.law, self.y, self.tolerance = ref, law, y, tolerance
+        self.last_phi = ref.solid_fraction(y)     # warm start of the fixed point
 
-    def cumulative(f: np.ndarray) -> np.ndarray:
+    def cumulative(self, f: np.ndarray) -> np.ndarray:
         """int_0^y f, by Simpson on each segment (trapezoid on its first interval)."""
-        return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(y))]) \
-            if len(y) < 3 else cumulative_simpson(f, x=y, initial=0.0)
+        y = self.y
+        if len(y) < 3:
+            return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(y))])
+        return cumulative_simpson(f, x=y, initial=0.0)
 
-    def cap(inertial_number: np.ndarray) -> np.ndarray:
-        return inertial_number / (1 + (inertial_number / inertial_number_cap) ** 8) ** 0.125
+    def phi_of(self, rate: np.ndarray, p_plus: float) -> np.ndarray:
+        law = self.law
+        return law.solid_fraction(law.inertial_number(law.shear_rate(rate**2), p_plus))
 
-    def phi_of(rate: np.ndarray, p_plus: float) -> np.ndarray:
-        return rh.F_inverse(cap(d * np.sqrt(rate**2 + eps**2) * np.sqrt(rho_p / p_plus)))
+    def log_stress(self, z: np.ndarray, p_plus: float) -> np.ndarray:
+        return np.log(self.law.shear_stress(np.exp(z), p_plus))
 
-    def stress(rate: np.ndarray, p_plus: float) -> np.ndarray:
-        return p_plus * rh.G(phi_of(rate, p_plus)) * rate / np.sqrt(rate**2 + eps**2)
-
-    def shear_rate(tau: np.ndarray, p_plus: float) -> np.ndarray:
+    def shear_rate(self, tau: np.ndarray, p_plus: float) -> np.ndarray:
         """|u'| with stress(|u'|) = tau (0 where tau = 0): z = ln |u'| interpolated in a
         table of ln stress (monotone in z), then safeguarded Newton steps on
         ln stress(e^z) = ln tau inside the table's bracket."""
-        top = math.log(inertial_number_cap * 1e3 / d * np.sqrt(p_plus / rho_p))
-        table_z = np.linspace(math.log(eps) - 60.0, top, 800)
-        table = np.log(stress(np.exp(table_z), p_plus))
+        law = self.law
+        top = math.log(law.shear_rate_at_inertial_number(law.largest_inertial_number, p_plus))
+        table_z = np.linspace(math.log(law.eps) - 60.0, top, 800)
+        table = self.log_stress(table_z, p_plus)
         if np.any(tau >= math.exp(table[-1])):
             raise RheologyError("the capped rheology cannot carry the wall stress "
                                 f"{tau.max():.6g} Pa at p = {p_plus:.6g} Pa")
@@ -418,11 +414,11 @@ def regularised_chute(ref: ChuteReference, *, eps: float, eps_u: float, pressure
         z = np.interp(target, table, table_z)
         step = 1e-7
         for _ in range(60):
-            f = np.log(stress(np.exp(z), p_plus)) - target
+            f = self.log_stress(z, p_plus) - target
             if np.max(np.abs(f)) < 1e-13:
                 break
-            slope = (np.log(stress(np.exp(z + step), p_plus))
-                     - np.log(stress(np.exp(z - step), p_plus))) / (2 * step)
+            slope = (self.log_stress(z + step, p_plus) - self.log_stress(z - step, p_plus)) \
+                / (2 * step)
             lo, hi = np.where(f < 0, z, lo), np.where(f < 0, hi, z)
             newton = z - f / np.maximum(slope, 1e-12)
             near = (newton > lo - 1e-3 * (hi - lo)) & (newton < hi + 1e-3 * (hi - lo))
@@ -431,44 +427,68 @@ def regularised_chute(ref: ChuteReference, *, eps: float, eps_u: float, pressure
         rate[positive] = np.exp(z)
         return rate
 
-    def profile(slip: float, p_plus: float | None) -> tuple[np.ndarray, np.ndarray, float]:
-        """(phi, |u'|, p_+) at a given slip velocity (Coulomb) or p_+ (no-slip)."""
-        phi = last["phi"] if "phi" in last else ref.solid_fraction(y)
+    def profile(self, slip: float, p_plus: float | None) -> tuple[np.ndarray, np.ndarray, float]:
+        """(phi, |u'|, p_+) at a given slip velocity (Coulomb) or p_+ (no-slip): the fixed
+        point of phi -> tau (chute2) -> |u'| -> phi."""
+        ref, law = self.ref, self.law
+        phi = self.last_phi
         for _ in range(200):
-            tau = rho_p * g * cumulative(phi)
-            if ref.tan_delta is not None:
-                p_plus = tau[-1] * math.sqrt(slip**2 + eps_u**2) / (ref.tan_delta * slip)
-            rate = shear_rate(tau, p_plus)
-            new = phi_of(rate, p_plus)
+            tau = ref.grain_density * ref.gravity * self.cumulative(phi)
+            if ref.tan_delta is not None:       # (culomb) with the regularised slip
+                p_plus = tau[-1] / (ref.tan_delta * slip * law.slip_factor(slip**2))
+            rate = self.shear_rate(tau, p_plus)
+            new = self.phi_of(rate, p_plus)
             change = float(np.max(np.abs(new - phi)))
             phi = new
-            if change < tolerance:
-                last.update(phi=phi)
+            if change < self.tolerance:
+                self.last_phi = phi
                 return phi, rate, p_plus
         raise RheologyError("regularised chute: no fixed point of phi -> tau -> u' -> phi")
 
-    def speed(slip: float, rate: np.ndarray) -> np.ndarray:
-        tail = cumulative(rate)
+    def speed(self, slip: float, rate: np.ndarray) -> np.ndarray:
+        tail = self.cumulative(rate)
         return slip + tail[-1] - tail
 
-    def flow_rate_excess(slip: float, p_plus: float | None) -> float:
-        phi, rate, _ = profile(slip, p_plus)
-        return 2 * rho_p * float(cumulative(phi * speed(slip, rate))[-1]) - ref.mass_flow_rate
+    def flow_rate_excess(self, slip: float, p_plus: float | None) -> float:
+        """Flow rate (tomare) of the profile minus the case's."""
+        phi, rate, _ = self.profile(slip, p_plus)
+        return 2 * self.ref.grain_density * float(self.cumulative(phi * self.speed(slip, rate))[-1]) \
+            - self.ref.mass_flow_rate
 
-    last: dict[str, np.ndarray] = {}      # warm start of the fixed point: the last profile
-    p_ref = ref.pressure
-    if ref.tan_delta is not None:
-        # u_slip spans eps_u-sized creep (stuck branch) to the exact slip: search log u_slip
-        bracket = (math.log(eps_u) - 30.0, math.log(max(ref.slip_velocity, 1e3 * eps_u)) + 2.0)
-        root = brentq(lambda z: flow_rate_excess(math.exp(z), None), *bracket,
-                      xtol=1e-14, rtol=1e-14)
-        slip, fixed_p = math.exp(root), None
-    else:
+    def slip_and_pressure(self) -> tuple[float, float | None]:
+        """u_slip (Coulomb wall) or p_+ (no-slip wall) that carries the flow rate."""
+        ref, eps_u = self.ref, float(self.law.eps_u)
+        if ref.tan_delta is not None:
+            # u_slip spans eps_u-sized creep (stuck branch) to the exact slip: search log u_slip
+            bracket = (math.log(eps_u) - 30.0,
+                       math.log(max(ref.slip_velocity, 1e3 * eps_u)) + 2.0)
+            root = brentq(lambda z: self.flow_rate_excess(math.exp(z), None), *bracket,
+                          xtol=1e-14, rtol=1e-14)
+            return math.exp(root), None
         # p within 1 % of the exact one (regularisation shifts it by O(eps)); much lower
         # and the wall stress rho_p g int phi exceeds what the capped rheology carries
-        root = brentq(lambda z: flow_rate_excess(0.0, p_ref * math.exp(z)), -1e-2, 1e-2,
+        p_ref = ref.pressure
+        root = brentq(lambda z: self.flow_rate_excess(0.0, p_ref * math.exp(z)), -1e-2, 1e-2,
                       xtol=1e-14, rtol=1e-14)
-        slip, fixed_p = 0.0, p_ref * math.exp(root)
-    phi, rate, p_plus = profile(slip, fixed_p)
-    pressure = p_plus - pressure_floor**2 / (4 * p_plus)      # inverse of the smooth floor
-    return RegularisedChute(y, speed(slip, rate), rate, phi, pressure, slip)
+        return 0.0, p_ref * math.exp(root)
+
+
+def regularised_chute(ref: ChuteReference, *, eps: float, eps_u: float, pressure_floor: float,
+                      inertial_number_cap: float, points: int = 801,
+                      tolerance: float = 1e-13) -> RegularisedChute:
+    """The regularised 1D chute of the same case as ``ref`` (see ``RegularisedChute``).
+
+    eps [1/s], eps_u [m/s] and pressure_floor [Pa] in SI, as ``solver.forms`` builds
+    them; ``points`` nodes on each of the jammed core and the band. Raises RheologyError
+    if the capped rheology cannot carry the wall's stress.
+    """
+    b, y_s = ref.half_width, ref.yield_distance
+    segments = [(a, c) for a, c in ((0.0, y_s), (y_s, b)) if c - a > 1e-12 * b]
+    y = np.unique(np.concatenate([_clustered(a, c, points) for a, c in segments]))
+    law = RegularisedLaw(ref.rheology, ref.grain_diameter, ref.grain_density, eps, eps_u,
+                         pressure_floor, inertial_number_cap)
+    problem = _RegularisedChuteProblem(ref, law, y, tolerance)
+    slip, fixed_p = problem.slip_and_pressure()
+    phi, rate, p_plus = problem.profile(slip, fixed_p)
+    return RegularisedChute(y, problem.speed(slip, rate), rate, phi,
+                            law.pressure_of_floored(p_plus), slip)

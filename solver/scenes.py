@@ -22,14 +22,14 @@ from mpi4py import MPI
 import meshes
 from solver.case import Case, Wall
 from solver.reference import ChuteReference
-from solver.forms import (BoundaryCondition, CoulombWall, FlowRate, Material, NoSlipWall, Opening,
-                          Symmetry)
+from solver.conditions import (BoundaryCondition, CoulombWall, FlowRate, Grains, NoSlipWall,
+                               Opening, Symmetry)
 
 
 @dataclass
 class Scene:
     domain: meshes.DomainMesh
-    material: Material
+    grains: Grains
     boundary_conditions: dict[str, BoundaryCondition]
     flow_rate: FlowRate | None
     width_factor: float              # whole width / solved width (2 with a symmetry line)
@@ -37,8 +37,8 @@ class Scene:
     inflow: tuple[str, ...]          # boundaries the grains may enter through
 
 
-def material(case: Case) -> Material:
-    return Material(grain_diameter=case.material.grain_diameter,
+def grains(case: Case) -> Grains:
+    return Grains(grain_diameter=case.material.grain_diameter,
                     grain_density=case.material.grain_density,
                     rheology=case.material.rheology.build(), gravity=tuple(case.gravity))
 
@@ -115,7 +115,7 @@ def build_scene(case: Case, comm: MPI.Comm, reference: ChuteReference | None = N
     conditions = {k: v for k, v in conditions.items() if k in names}
     outflow = tuple(k for k in ("outlet", "orifice") if k in conditions)
     inflow = tuple(k for k in ("inlet", "top") if k in conditions)
-    return Scene(domain, material(case), conditions, flow_rate, width_factor, outflow, inflow)
+    return Scene(domain, grains(case), conditions, flow_rate, width_factor, outflow, inflow)
 
 
 def janssen_pressure(depth: np.ndarray, saturated: float, surcharge: float,

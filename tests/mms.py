@@ -52,6 +52,7 @@ Each source is multiplied by the forms' block scale (1/(rho_p g d^2) for momentu
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -68,7 +69,9 @@ from mpi4py import MPI
 from meshes import BOUNDARY_IDS, DomainMesh
 from meshes.session import build_on_root
 from solver import forms as gf
-from solver.newton import ContinuationSolver, NewtonOptions
+from solver.conditions import CoulombWall, Grains, Opening
+from solver.case import SolverOptions
+from solver.snes import NewtonOptions, SnesProblem
 from solver.rheology import pouliquen
 
 EDGES = ("wall", "outlet", "top", "inlet")   # b = 0, a = 1, b = 1, a = 0 (counter-clockwise)
@@ -142,8 +145,8 @@ class Manufactured:
         p = P0 * (1 + 0.25 * a - 0.15 * b + 0.1 * ufl.sin(pi * a) * ufl.sin(pi * b))
         return u, p
 
-    def material(self, rheology) -> gf.Material:
-        return gf.Material(grain_diameter=self.grain_diameter, grain_density=self.grain_density,
+    def material(self, rheology) -> Grains:
+        return Grains(grain_diameter=self.grain_diameter, grain_density=self.grain_density,
                            rheology=rheology, gravity=(0.0, -self.gravity))
 
 
@@ -191,9 +194,9 @@ def build(domain: DomainMesh, sol: Manufactured, angle_deg: float,
     bcs = {}
     for name, kind in kinds.items():
         if kind == "coulomb":
-            bcs[name] = gf.CoulombWall(friction_angle_deg)
+            bcs[name] = CoulombWall(friction_angle_deg)
         elif kind in ("dirichlet", "traction"):
-            bcs[name] = gf.Opening(normal_stress=0.0)
+            bcs[name] = Opening(normal_stress=0.0)
         elif kind != "inflow":
             raise ValueError(f"unknown edge kind {kind!r}")
     forms = gf.build_problem(domain, sol.material(jop()), bcs, options=options)
@@ -287,8 +290,10 @@ def solve_and_measure(problem: MMSProblem, newton: NewtonOptions | None = None,
     forms, mesh = problem.forms, problem.domain.mesh
     interpolate_exact(problem, u_factor=1 - perturbation, p_factor=1 + perturbation)
     start = time.perf_counter()
-    with ContinuationSolver(forms, newton or NewtonOptions(max_iterations=30)) as solver:
-        record = solver.solve_once()
+    newton = newton or dataclasses.replace(NewtonOptions.from_solver(SolverOptions()),
+                                           max_iterations=30)
+    with SnesProblem(forms, newton) as snes:
+        record = snes.solve()
     seconds = time.perf_counter() - start
     if not record.converged:
         raise RuntimeError(f"MMS Newton solve failed: {record.reason_text} after "

@@ -1,4 +1,4 @@
-"""Baselines of the benchmark (solver.baselines) reach Newton's solution on a coarse chute.
+"""Baselines of the benchmark (studies.baselines) reach Newton's solution on a coarse chute.
 
 Newton's run (``run_case``) and the exact 1D solution (``solver.reference``) are the
 references: each baseline, started from the same initial state at the same final
@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from benchmarks.work_precision import configure
-from solver import baselines
+from studies.work_precision import configure
+from studies import baselines
 from solver.fields import sample
-from solver.forms import build_problem
 from solver.guess import initial_guess
 from solver.output import read_profile
 from solver.runs import chute_reference
 from solver.scenes import build_scene
-from solver.simulate import form_options, newton_options, run_case
+from solver.simulate import build_forms, run_case
+from solver.snes import NewtonOptions
 
 COARSE = {"cell_size": 2e-3, "wall_refinement": 1, "element": "taylor_hood",
           "shear_rate_eps": 1e-3}
@@ -48,8 +48,7 @@ def test_baseline_converges_to_newton(newton, method):
     points = np.column_stack([x, profile["y"]])
     speed = ref.velocity(x)
     scene = build_scene(case, comm, ref)
-    forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
-                          scene.flow_rate, form_options(case))
+    forms = build_forms(case, scene)
     initial_guess(case, scene, forms, ref)
     forms.set_regularization(case.solver.regularization.shear_rate_eps,
                              case.solver.regularization.slip_eps)
@@ -60,7 +59,7 @@ def test_baseline_converges_to_newton(newton, method):
         return distance < 1e-5, distance
 
     run = baselines.picard if method == "picard" else baselines.pseudo_time
-    result = run(forms, stop, newton_options(case), time_cap_s=20.0)
+    result = run(forms, stop, NewtonOptions.from_solver(case.solver), time_cap_s=20.0)
     assert result.reached, result.message
     norms = [h.residual_norm for h in result.history]
     assert norms[-1] < 1e-2 * norms[0]

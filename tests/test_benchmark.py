@@ -1,4 +1,4 @@
-"""The work-precision benchmark's machinery (tests/benchmarks/work_precision.py) on a tiny
+"""The work-precision benchmark's machinery (studies/work_precision.py) on a tiny
 grid: one subprocess run, CSV and PNG written; the Pareto front on rows with a known front."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 import math
 
-from benchmarks import work_precision as wp
+from studies import work_precision as wp
 
 
 def _row(time_s: float, error: float, status: str = "converged") -> dict:

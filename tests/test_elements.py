@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.work_precision import configure
+from studies.work_precision import configure
 from solver.output import read_profile
 from solver.runs import chute_reference
 from solver.simulate import run_case

@@ -40,11 +40,14 @@ from mpi4py import MPI
 
 import mms
 from solver import forms as gf
+from solver.case import SolverOptions
 
 COMM = MPI.COMM_WORLD
 SOLUTION = mms.Manufactured()
 REFINEMENTS = (8, 16, 32, 64)          # cells per side: h = L/8 ... L/64
-OPTIONS = gf.FormOptions(eps_hat=1e-3, eps_u_hat=1e-3, inertia=True)
+OPTIONS = dataclasses.replace(    # the forms' Galerkin mass equation: no pressure stabilisation
+    gf.FormOptions.from_solver(SolverOptions()), eps_hat=1e-3, eps_u_hat=1e-3, inertia=True,
+    pressure_stabilization=0.0)
 WALL_ANGLE_DEG = 30.0                  # inclination of the Coulomb wall
 FRICTION_ANGLE_DEG = 25.0
 TOLERANCE = 0.15

@@ -8,7 +8,7 @@ D = 20 d here against 15.86 at H = 0.2 m on the case's mesh).
 
 Measured on this mesh, D = 10, 15, 20 mm: W = 5.17, 9.99, 15.88 kg/(m s). Beverloo's
 W = C rho_b sqrt(g) (D - k d)^1.5 with rho_b = rho_p phi_max fits them with C = 1.288,
-k = 1.00 (least squares in relative residuals, postprocess.silo.beverloo_fit; relative rms
+k = 1.00 (least squares in relative residuals, studies.silo_fits.beverloo_fit; relative rms
 0.25 %). The free exponent, n of W = A (D - k d)^n with A, k, n all free (exact through
 3 points), is 1.588 (k = 0.26); a pure power law W ~ D^n, which folds the k d shift into
 n, has slope 1.62. The k d correction is of the size of the orifice cells here: it carries discretisation error
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from postprocess.silo import beverloo_fit, pure_power_law_exponent, shifted_power_law_fit
+from studies.silo_fits import beverloo_fit, pure_power_law_exponent, shifted_power_law_fit
 from solver.case import Case, load_case
 from solver.output import read_profile
 from solver.simulate import SolveFailed, run_case

@@ -1,4 +1,4 @@
-"""postprocess.silo on data with a known answer: synthetic discharge rates from Beverloo's
+"""studies.silo_fits on data with a known answer: synthetic discharge rates from Beverloo's
 law and a shifted power law, Janssen's closed form, and pyvista grids carrying given
 velocity and stress fields (no solver run; ~1 s)."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-from postprocess.silo import (beverloo_fit, dead_zone, fit_janssen, janssen_wall_stress,
+from studies.silo_fits import (beverloo_fit, dead_zone, fit_janssen, janssen_wall_stress,
                               pure_power_law_exponent, shifted_power_law_fit, wall_stresses)
 
 D = np.array([6, 8, 10, 12, 15, 20, 25]) * 1e-3

@@ -9,20 +9,19 @@ error against the exact 1D solution, and the share of the sheared part of the pr
 where the mu(I) law is ill-posed (solver.wellposedness, I < 0.0194 or I > 0.852),
 from the run's own inertial_number and from the 1D solution.
 
-    python tests/benchmarks/grid_dependence.py    # writes docs/benchmarks/grid_dependence.{csv,png}
+    python studies/grid_dependence.py    # writes docs/benchmarks/grid_dependence.{csv,png}
 """
 
 from __future__ import annotations
 
 import csv
-import math
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 OUT = ROOT / "docs" / "benchmarks"

@@ -11,9 +11,9 @@ its iterations) and, at the converged state, the best of three of: residual asse
 Jacobian assembly, factorisation + solve (MUMPS; with --linear-solver iterative: PC
 set-up + Krylov solve).
 
-    python tests/benchmarks/scaling.py table          # sizes 1e3 .. 1e6, writes docs/benchmarks/
-    python tests/benchmarks/scaling.py ranks --refine 12   # 1 vs 2 ranks, twice, appends ranks.csv
-    python tests/benchmarks/scaling.py one --refine 4      # one size, prints one JSON line
+    python studies/scaling.py table          # sizes 1e3 .. 1e6, writes docs/benchmarks/
+    python studies/scaling.py ranks --refine 12   # 1 vs 2 ranks, twice, appends ranks.csv
+    python studies/scaling.py one --refine 4      # one size, prints one JSON line
 
 Each row records the machine's load average (`uptime`) when it started: the machine
 is shared, so compare rows of one run.
@@ -31,7 +31,7 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "benchmarks"
 REFINEMENTS = (1.0, 2.9, 9.0, 13.0, 28.5)      # ~1.4e3, 1e4, 1e5, 2e5, 1e6 dofs
 COLUMNS = ("ranks", "refine", "dofs", "cells", "newton_iterations", "time_per_iteration_s",
@@ -79,25 +79,25 @@ def one(refine: float, linear_solver: str) -> dict:
     from mpi4py import MPI
 
     from solver.guess import initial_guess
-    from solver.forms import build_problem
-    from solver.newton import ContinuationSolver
+    from solver.newton import ContinuationSolver, EpsSchedule
     from solver.runs import chute_reference
     from solver.scenes import build_scene
-    from solver.simulate import continuation, form_options, newton_options
+    from solver.simulate import build_forms
+    from solver.snes import NewtonOptions
 
     comm = MPI.COMM_WORLD
     load = load_average()
     case = chute_case(refine, linear_solver)
     ref = chute_reference(case)
     scene = build_scene(case, comm, ref)
-    forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
-                          scene.flow_rate, form_options(case))
+    forms = build_forms(case, scene)
     accurate = initial_guess(case, scene, forms, ref)
-    with ContinuationSolver(forms, newton_options(case), continuation(case)) as solver:
+    with ContinuationSolver(forms, NewtonOptions.from_solver(case.solver),
+                            EpsSchedule.from_solver(case.solver)) as solver:
         result = solver.solve(initial_state_is_limit=not accurate)
         if not result.converged:
             raise RuntimeError(f"refine {refine}: {result.message}")
-        snes, problem = solver.problem.solver, solver.problem
+        snes, problem = solver.snes.snes, solver.snes.problem
         x, b, A = problem.x, problem.b, problem.A
         P = problem.P_mat or A
         ksp = snes.getKSP()

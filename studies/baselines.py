@@ -75,7 +75,8 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from solver.forms import GranularForms
-from solver.newton import NewtonOptions, _prefix_counter
+from solver.case import SolverOptions
+from solver.snes import NewtonOptions, _prefix_counter
 
 
 @dataclass(slots=True)
@@ -150,7 +151,7 @@ class LinearisedIteration:
                  ) -> None:
         self.forms = forms
         self.prefix = f"granflow_baseline_{next(_prefix_counter)}_"
-        options = (newton or NewtonOptions()).petsc_options()
+        options = (newton or NewtonOptions.from_solver(SolverOptions())).petsc_options()
         self.problem = dolfinx.fem.petsc.NonlinearProblem(
             residual, forms.unknowns, bcs=forms.bcs, J=jacobian, kind="mpi",
             petsc_options_prefix=self.prefix, petsc_options=options)
@@ -192,7 +193,7 @@ class EpsWalk:
     """Continuation in the regularisation inside an iteration: start at ``start`` =
     (eps_hat, eps_u_hat), and each time the steady residual has fallen by ``drop`` since
     the current eps was set, lower eps by ``step_decades`` (log-linearly, both in
-    proportion, as ``solver.newton.Continuation`` walks) until ``end``. The iteration
+    proportion, as ``solver.newton.EpsSchedule`` walks) until ``end``. The iteration
     only counts as done (stop()) at ``end``."""
 
     start: tuple[float, float]

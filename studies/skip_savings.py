@@ -13,7 +13,7 @@ Each variant runs ``--repeats`` times, interleaved, after one warm-up run (forms
 the CSV holds the medians and each variant's run and Newton-solve times over the
 default's, measured in the same session. Usage:
 
-    OMP_NUM_THREADS=1 python tools/skip_savings.py [--repeats 3] [--out docs/benchmarks]
+    OMP_NUM_THREADS=1 python studies/skip_savings.py [--repeats 3] [--out docs/benchmarks]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Work-precision benchmark on the fully developed chute (issue 4), outside the test run.
 
-    python -m tests.benchmarks.work_precision [--out docs/benchmarks] [--quick]
+    python -m studies.work_precision [--out docs/benchmarks] [--quick]
                                               [--no-baselines | --baselines-only]
                                               [--starts ...] [--methods ...] [--time-cap S]
 
@@ -13,7 +13,7 @@
   wall time and vs the whole run's, each with its Pareto front marked) and prints the
   fronts. The run's time carries ~1.5 s of mesh, forms and output at every size, so
   its front is the noisier one on a loaded machine.
-* Baselines (``solver.baselines``) on the default case, in one subprocess after its
+* Baselines (``studies.baselines``) on the default case, in one subprocess after its
   Newton run: Picard and pseudo-time stepping (``BASELINES``), each at the case's final
   regularisation (or walked to it) from the same initial states as Newton (the
   pipeline's guess, the interpolated exact 1D solution, a jammed plug:
@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CASE = ROOT / "cases" / "chute_fully_developed.yaml"
 GRID = {"cell_size": (2e-3, 1e-3, 5e-4), "wall_refinement": (1, 4),
         "element": ("taylor_hood", "p1p1"), "shear_rate_eps": (1e-4, 1e-6)}
@@ -59,7 +59,7 @@ BASELINES = {"picard": {}, "picard_continuation": {"walk": True},
              "pseudo_time_ac_continuation": {"cfl": 1.0, "max_growth": 2.0, "sound_speed": 1.0,
                                              "walk": True}}
 """Baseline variants: ``walk`` = the eps continuation inside the iteration
-(``solver.baselines.EpsWalk``, from the case's continuation start), ``sound_speed`` = the
+(``studies.baselines.EpsWalk``, from the case's continuation start), ``sound_speed`` = the
 artificial compressibility of pseudo time, in units of sqrt(|g| d); ``max_growth`` = 1 (the
 ``pseudo_time_cfl`` march) keeps the CFL-like first step dt = h_min / max|u| throughout,
 a march in (pseudo) time without SER's acceleration. The walks run from
@@ -159,15 +159,16 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
     import solver.environment  # noqa: F401
     from mpi4py import MPI
 
-    from solver import baselines
     from solver.fields import sample
-    from solver.forms import build_problem
     from solver.guess import initial_guess
-    from solver.newton import ContinuationSolver
+    from solver.newton import ContinuationSolver, EpsSchedule
     from solver.output import read_profile
+    from solver.quantities import chute_check
     from solver.runs import chute_reference
     from solver.scenes import build_scene
-    from solver.simulate import _chute_check, continuation, form_options, newton_options, run_case
+    from solver.simulate import build_forms, run_case
+    from solver.snes import NewtonOptions
+    from studies import baselines
 
     comm = MPI.COMM_WORLD
     case = configure(config, "baselines")
@@ -188,14 +189,13 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
         rows.append({"start": start, "method": method, "reached": reached, "linear_solves": solves,
                      "solve_time_s": seconds,
                      "velocity_l2_relative_error":
-                         _chute_check(case, ref, forms, comm)["velocity_l2_relative_error"],
+                         chute_check(case, ref, forms)["velocity_l2_relative_error"],
                      "distance_to_newton": measure, "target_distance": target,
                      "time_cap_s": cap, "message": message, "dofs": forms.dofs,
                      "load_average": load})
 
     def fresh(start: str):
-        forms = build_problem(scene.domain, scene.material, scene.boundary_conditions,
-                              scene.flow_rate, form_options(case))
+        forms = build_forms(case, scene)
         if start == "guess":
             initial_guess(case, scene, forms, ref)
         else:
@@ -213,7 +213,8 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
     for start in config.get("starts", STARTS):
         if start != "guess":
             load, forms = os.getloadavg()[0], fresh(start)
-            with ContinuationSolver(forms, newton_options(case), continuation(case)) as solver:
+            with ContinuationSolver(forms, NewtonOptions.from_solver(case.solver),
+                                    EpsSchedule.from_solver(case.solver)) as solver:
                 result = solver.solve(initial_state_is_limit=start == "exact")
             u = sample([forms.velocity], points, comm)[0][:, 1]
             distance = float(np.sqrt(np.trapezoid((u - profile["u_y"]) ** 2, x))) / speed_norm
@@ -238,7 +239,8 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
                 options = {**options, "walk": baselines.EpsWalk(
                     (walk.start, walk.start), (regularization.shear_rate_eps,
                                                regularization.slip_eps), walk.step_decades)}
-            result = solve(forms, stop, newton_options(case), time_cap_s=time_cap_s, **options)
+            result = solve(forms, stop, NewtonOptions.from_solver(case.solver),
+                           time_cap_s=time_cap_s, **options)
             add(start, method, result.reached, result.iterations, result.solve_time_s, forms,
                 result.measure, result.message, load, time_cap_s)
     for row in rows:     # to the fastest Newton that got there from the same start
@@ -321,7 +323,7 @@ def plot(rows: list[dict[str, Any]], fronts: dict[str, list[int]], path: Path) -
 
 def _child(kind: str, config: dict[str, Any], time_cap_s: float) -> Any:
     """Run one job in a fresh interpreter (clean peak memory); its JSON is the last line."""
-    command = [sys.executable, "-m", "tests.benchmarks.work_precision", "--child", kind,
+    command = [sys.executable, "-m", "studies.work_precision", "--child", kind,
                json.dumps(config), "--time-cap", str(time_cap_s)]
     env = {**os.environ, "OMP_NUM_THREADS": "1",
            "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
