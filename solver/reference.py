@@ -36,6 +36,7 @@ velocity (velprof).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -52,20 +53,29 @@ _CHEB_NOISE = 1e-13     # round-off floor accepted once doubling the degree stop
 _CHEB_MAX_DEGREE = 4096
 
 
-def _chebyshev(func, domain: tuple[float, float]) -> Chebyshev:
-    """Chebyshev interpolant of a smooth function, degree doubled until the tail is negligible.
+def chebyshev_interpolant(func: Callable[[np.ndarray], np.ndarray],
+                          domain: tuple[float, float]) -> Chebyshev:
+    """Chebyshev interpolant of a smooth function, degree doubled until the tail is negligible
+    (``adaptive_chebyshev``)."""
+    return adaptive_chebyshev(lambda degree: Chebyshev.interpolate(func, degree, domain=domain))
+
+
+def adaptive_chebyshev(build: Callable[[int], Chebyshev],
+                       max_degree: int = _CHEB_MAX_DEGREE) -> Chebyshev:
+    """The series ``build(degree)``, degree doubled from 32 until the tail is negligible.
 
     Negligible: below 1e-15 of the largest coefficient, or below 1e-13 of it once a doubling
-    no longer shrinks the tail tenfold (the round-off floor of ``func``, e.g. of
-    phi_max - phi near the yield line); the lower degree is then kept.
+    no longer shrinks the tail tenfold (the round-off floor of the function, e.g. of
+    phi_max - phi near the yield line); the lower degree is then kept. At ``max_degree``
+    the series is returned as it is.
     """
     degree = 32
     previous: tuple[Chebyshev, float] | None = None
     while True:
-        cheb = Chebyshev.interpolate(func, degree, domain=domain)
+        cheb = build(degree)
         scale = max(np.max(np.abs(cheb.coef)), 1e-300)
         tail = float(np.max(np.abs(cheb.coef[-4:])))
-        if tail < _CHEB_TOL * scale or degree >= _CHEB_MAX_DEGREE:
+        if tail < _CHEB_TOL * scale or degree >= max_degree:
             return cheb.trim(_CHEB_TOL * scale)
         if previous is not None and previous[1] < _CHEB_NOISE * scale and tail > 0.1 * previous[1]:
             return previous[0].trim(previous[1])
@@ -83,8 +93,8 @@ class _ShearedLayer:
         self.sheared = self.G_w > self.G_j
         if self.sheared:
             domain = (self.G_j, self.G_w)
-            inv_phi = _chebyshev(lambda s: 1.0 / rheology.G_inverse(s), domain)
-            F_over_phi = _chebyshev(
+            inv_phi = chebyshev_interpolant(lambda s: 1.0 / rheology.G_inverse(s), domain)
+            F_over_phi = chebyshev_interpolant(
                 lambda s: rheology.F(rheology.G_inverse(s)) / rheology.G_inverse(s), domain)
             self.A = inv_phi.integ(lbnd=self.G_j)          # int_{G_j}^s ds/phi
             self.B = F_over_phi.integ(lbnd=self.G_j)       # int_{G_j}^s F/phi ds
@@ -115,8 +125,39 @@ class _ShearedLayer:
         return np.where(y <= y_s, jammed_friction, s)
 
 
+class FrictionProfiles:
+    """Profiles that follow pointwise from a 1D reference's friction s = G(phi) (eq. eta2)
+    and its velocity: shared by the planar chute and the pipe (``solver.pipe_reference``).
+
+    A subclass provides ``rheology``, ``grain_diameter``, ``grain_density``, ``pressure``,
+    ``slip_velocity``, ``friction(position)`` and ``velocity(position)``, with the
+    position measured from the centreline (or axis).
+    """
+
+    def solid_fraction(self, y: np.ndarray) -> np.ndarray:
+        """phi = G^-1(s); phi_max where s <= G_jammed (the jammed core)."""
+        s = self.friction(y)
+        G_j = self.rheology.G_jammed
+        return np.where(s <= G_j, self.rheology.phi_max,
+                        self.rheology.G_inverse(np.maximum(s, G_j)))
+
+    def inertial_number(self, y: np.ndarray) -> np.ndarray:
+        """F(phi) = d |gamma_dot| sqrt(rho_p/p) (EoS)."""
+        return np.asarray(self.rheology.F(self.solid_fraction(y)), dtype=float)
+
+    def shear_rate(self, y: np.ndarray) -> np.ndarray:
+        """|gamma_dot| from the EoS."""
+        return (np.sqrt(self.pressure / self.grain_density) / self.grain_diameter
+                * self.inertial_number(y))
+
+    def scaled_velocity(self, y: np.ndarray) -> np.ndarray:
+        """(u - u_slip)/(u_max - u_slip), eq. (shearbandw)."""
+        u = self.velocity(y)
+        return (u - self.slip_velocity) / (self.velocity(0.0) - self.slip_velocity)
+
+
 @dataclass(frozen=True)
-class ChuteReference:
+class ChuteReference(FrictionProfiles):
     """Exact 1D fully developed chute; y is the distance from the centreline."""
 
     rheology: Rheology
@@ -187,20 +228,6 @@ class ChuteReference:
         """G(phi(y)); G grows from 0 at the centreline to G_w at the wall."""
         return self._layer.friction_at(self._y(y), self.yield_distance, self.integral_phi)
 
-    def solid_fraction(self, y: np.ndarray) -> np.ndarray:
-        s = self.friction(y)
-        return np.where(s <= self._layer.G_j, self.rheology.phi_max,
-                        self.rheology.G_inverse(np.maximum(s, self._layer.G_j)))
-
-    def inertial_number(self, y: np.ndarray) -> np.ndarray:
-        """F(phi(y)) = d |du/dy| sqrt(rho_p/p) (EoS)."""
-        return np.asarray(self.rheology.F(self.solid_fraction(y)), dtype=float)
-
-    def shear_rate(self, y: np.ndarray) -> np.ndarray:
-        """|du/dy| from the EoS."""
-        return (np.sqrt(self.pressure / self.grain_density) / self.grain_diameter
-                * self.inertial_number(y))
-
     def velocity(self, y: np.ndarray) -> np.ndarray:
         """Downward speed u(y) > 0, eq. (chute4)."""
         layer = self._layer
@@ -208,11 +235,6 @@ class ChuteReference:
             return np.full_like(self._y(y), self.slip_velocity)
         s = np.maximum(self.friction(y), layer.G_j)
         return self.slip_velocity + self._velocity_scale * (layer.B_w - layer.B(s))
-
-    def scaled_velocity(self, y: np.ndarray) -> np.ndarray:
-        """(u - u_slip)/(u_max - u_slip), eq. (shearbandw)."""
-        u = self.velocity(y)
-        return (u - self.slip_velocity) / (self.velocity(0.0) - self.slip_velocity)
 
     def _y(self, y: np.ndarray) -> np.ndarray:
         y = np.abs(np.asarray(y, dtype=float))
@@ -226,6 +248,17 @@ def _reference(rheology: Rheology, grain_diameter: float, grain_density: float, 
                wall_friction: float, branch: str) -> ChuteReference:
     return ChuteReference(rheology, grain_diameter, grain_density, gravity, half_width,
                           tan_delta, mass_flow_rate, wall_friction, branch)
+
+
+def check_wall(rheology: Rheology, tan_delta: float | None, mass_flow_rate: float) -> None:
+    """Raise unless Mdot >= 0 and a Coulomb wall's tan(delta) > 0 is a friction that some
+    phi > 0 carries (G(phi) = tan(delta) solvable); tan_delta None is a no-slip wall."""
+    if mass_flow_rate < 0:
+        raise ValueError("mass_flow_rate must be >= 0")
+    if tan_delta is not None:
+        if tan_delta <= 0:
+            raise ValueError("tan_delta must be > 0")
+        rheology.G_inverse(tan_delta)          # raises if no phi > 0 carries that friction
 
 
 def threshold_mass_flow_rate(rheology: Rheology, grain_diameter: float, grain_density: float,
@@ -244,19 +277,15 @@ def exact_chute(rheology: Rheology, *, grain_diameter: float, grain_density: flo
     Slip branch while Mdot >= the threshold flow rate; stuck branch below it, where the
     wall friction G_w in (G_jammed, tan_delta) is found so that u_slip = 0 gives Mdot.
     """
-    if mass_flow_rate < 0:
-        raise ValueError("mass_flow_rate must be >= 0")
+    check_wall(rheology, tan_delta, mass_flow_rate)
     args = (rheology, grain_diameter, grain_density, gravity, half_width)
     limit = tan_delta
     if tan_delta is not None:
-        if tan_delta <= 0:
-            raise ValueError("tan_delta must be > 0")
-        rheology.G_inverse(tan_delta)          # raises if no phi > 0 carries that friction
         if tan_delta <= rheology.G_jammed or \
                 mass_flow_rate >= threshold_mass_flow_rate(*args, tan_delta):
             return _reference(*args, tan_delta, mass_flow_rate, tan_delta, "slip")
     else:
-        limit = _largest_friction(rheology)
+        limit = largest_friction(rheology)
     if mass_flow_rate == 0:
         return _reference(*args, tan_delta, 0.0, rheology.G_jammed, "stuck")
 
@@ -272,7 +301,7 @@ def exact_chute(rheology: Rheology, *, grain_diameter: float, grain_density: flo
     return _reference(*args, tan_delta, mass_flow_rate, G_w, "stuck")
 
 
-def _largest_friction(rheology: Rheology) -> float:
+def largest_friction(rheology: Rheology) -> float:
     """A wall friction just below the largest G with phi > 0 (no-slip walls' upper bound)."""
     return float(rheology.G(np.float64(1e-6 * rheology.phi_max))) * (1 - 1e-9)
 
