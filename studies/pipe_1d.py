@@ -14,7 +14,7 @@ pipe_1d_accuracy.csv, quoted in docs/axisymmetric/pipe_1d.md.
 The quadratures and the linear-G closed form are the tests' (tests/test_pipe_reference.py),
 so that the tables report what the tests check. Usage:
 
-    OMP_NUM_THREADS=1 python tools/pipe_1d.py [--out docs/axisymmetric]
+    OMP_NUM_THREADS=1 python studies/pipe_1d.py [--out docs/axisymmetric]
 """
 
 from __future__ import annotations
