@@ -209,13 +209,6 @@ class Mesh(_Strict):
         return self
 
 
-ORIFICE_PRESSURE_FLOOR = 1.0
-"""Default ``solver.regularization.pressure_floor`` of silos and hoppers
-(``Case._geometry_defaults``): along their traction-free orifice p -> 0 and the floor holds
-sqrt(p) finite; at lower floors Newton finds states whose orifice carries pressure
-(docs/decisions/pressure-carrying-states.md)."""
-
-
 class Regularization(_Strict):
     """Final regularization (solver.forms); continuation walks down to it."""
 
@@ -223,11 +216,14 @@ class Regularization(_Strict):
                                       "in units of sqrt(g/d); the jammed core creeps at ~eps")
     slip_eps: Positive = _field(1.0e-5, "final eps_u of the slip direction u_t/sqrt(|u_t|^2 + "
                                 "eps_u^2), in units of sqrt(g d)")
-    pressure_floor: Positive = _field(1.0e-2, "p_floor of the smooth floor (p + sqrt(p^2 + "
+    pressure_floor: Positive = _field(1.0e-2, "p_floor of the smooth floor p_+ = (p + sqrt(p^2 + "
                                       "p_floor^2))/2 used where sqrt(p) and p G appear, in units "
-                                      f"of rho_p g d. Silos and hoppers: {ORIFICE_PRESSURE_FLOOR:g} "
-                                      "unless given (below ~0.8 Newton finds no traction-free "
-                                      "orifice: docs/silo/pressure_floor)")
+                                      "of rho_p g d (raised at free outlets: `outlet_floor`)")
+    outlet_floor: Positive = _field(
+        1.0, "at a free outlet (silo orifice, hopper outlet) the pressure floor is at least this "
+        "times rho_b g h, h the outlet's cell size: the pressure over about one cell, over "
+        "which the floor spreads the dilation at p -> 0; it vanishes with h "
+        "(docs/decisions/orifice.md)")
     inertial_number_cap: Positive = _field(
         1.5, "I_max of the smooth cap I / (1 + (I/I_max)^8)^(1/8) on the inertial number fed to "
         "F^-1: where p vanishes (a free orifice) I grows without bound and phi(I) would turn "
@@ -269,6 +265,10 @@ class Newton(_Strict):
                                       "this times its scale (sqrt(g d), rho_p g d); the residual "
                                       "has a round-off floor growing like 1/eps")
     linesearch: Literal["bt", "l2", "basic"] = _field("bt", "PETSc SNES line search")
+    linearization: Literal["primal", "primal_dual"] = _field(
+        "primal", "Jacobian of the viscous stress: `primal` (exact derivative of p_+ G 2D/"
+        "|gamma_dot|_eps) or `primal_dual` (the stress direction as a dual variable projected "
+        "onto its unit ball after each step; solver/dual.py)")
     intermediate_step_tolerance: Positive = _field(
         1.0e-4, "step_tolerance of the continuation stages before the last")
     floor_tolerance: Positive = _field(
@@ -329,6 +329,10 @@ class SolverOptions(_Strict):
     petsc_options: dict[str, str | int | float | bool] = _field(
         {}, "extra PETSc options for the SNES/KSP, without prefix (e.g. `ksp_rtol: 1.0e-10`, "
         "`fieldsplit_u_pc_type: lu`); they override the linear_solver preset")
+    accuracy: Positive | None = _field(
+        1.0e-3, "relative accuracy asked of a computed discharge rate (silo, hopper): the eps "
+        "walk ends once the rate's remaining change in eps, extrapolated from the last stages, "
+        "is below it (summary regularization); null: walk to regularization.shear_rate_eps")
     time_limit_s: Positive = _field(3600.0, "wall-time bound of the Newton/continuation walk; "
                                     "past it the run fails (exit 3)", "s")
 
@@ -374,20 +378,6 @@ class Case(_Strict):
         if math.hypot(*gravity) == 0:
             raise ValueError("gravity must not be zero")
         return gravity
-
-    @model_validator(mode="before")
-    @classmethod
-    def _geometry_defaults(cls, data: Any) -> Any:
-        """Silos and hoppers default to ``pressure_floor`` = ORIFICE_PRESSURE_FLOOR."""
-        if not isinstance(data, dict) or not isinstance(data.get("geometry"), dict) \
-                or data["geometry"].get("kind") not in ("silo", "hopper"):
-            return data
-        solver = data.get("solver", {})
-        regularization = solver.get("regularization", {}) if isinstance(solver, dict) else None
-        if not isinstance(regularization, dict) or "pressure_floor" in regularization:
-            return data
-        return {**data, "solver": {**solver, "regularization": {
-            **regularization, "pressure_floor": ORIFICE_PRESSURE_FLOOR}}}
 
     @model_validator(mode="after")
     def _flow_matches_geometry(self) -> Case:

@@ -150,14 +150,15 @@ class _Walk:
 
 def walk(problem: Problem, parameter: Parameter, policy: StepPolicy, *,
          start_converged: bool = False, anchor: tuple[float, State] | None = None,
-         on_converged: Callable[[float], None] | None = None) -> WalkOutcome:
+         on_converged: Callable[[float], bool | None] | None = None) -> WalkOutcome:
     """Walk ``parameter`` from 0 to its end (see the module docstring).
 
     start_converged: the current state solves the problem at position 0 (a load path
     started where its first load is solved); the first solve is then one step on.
     anchor: a (coordinate, state) pair that solves the problem at another coordinate
     (e.g. the eps = 0 limit), the first point of the secant predictor.
-    on_converged(position): called after every converged solve.
+    on_converged(position): called after every converged solve; True ends the walk there
+    as if its end were reached (after one more solve at the final tolerance).
     """
     run = _Walk(problem, parameter, policy)
     run.anchor = [anchor] if anchor is not None else []
@@ -181,9 +182,11 @@ def walk(problem: Problem, parameter: Parameter, policy: StepPolicy, *,
         last = outcome
         if outcome.converged:
             run.converged(trial, outcome)
-            if on_converged is not None:
-                on_converged(trial)
-            if trial >= parameter.end:
+            done = on_converged is not None and on_converged(trial)
+            if done and trial < parameter.end:
+                last = outcome = problem.solve(stage + 1, final=True)   # the final tolerance
+                done = outcome.converged
+            if trial >= parameter.end or done:
                 reached, message = True, "converged"
                 break
             trial = run.trial_after_success()

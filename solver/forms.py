@@ -53,6 +53,8 @@ number that changes between cases or continuation steps is a ``fem.Constant``
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -63,6 +65,7 @@ import ufl
 from dolfinx import fem
 from dolfinx.fem.forms import derivative_block
 
+from solver.dual import DualStress
 from solver.conditions import (BoundaryCondition, CoulombWall, FlowRate, Grains, LoadPath,
                                NoSlipWall, Opening, Symmetry)
 from solver.regularization import RegularisedLaw, Scales
@@ -101,6 +104,7 @@ class FormOptions:
     pressure_floor_hat: float
     pressure_stabilization: float
     inertial_number_cap: float
+    linearization: str             # "primal" | "primal_dual" (``DualStress``)
 
     @classmethod
     def from_solver(cls, s: SolverOptions) -> FormOptions:
@@ -112,7 +116,8 @@ class FormOptions:
                    eps_hat=s.continuation.start, eps_u_hat=s.continuation.start,
                    pressure_floor_hat=r.pressure_floor,
                    pressure_stabilization=s.pressure_stabilization,
-                   inertial_number_cap=r.inertial_number_cap)
+                   inertial_number_cap=r.inertial_number_cap,
+                   linearization=s.newton.linearization)
 
 
 @dataclass
@@ -135,7 +140,10 @@ class GranularForms:
     """Optional continuation in loads inside the regularisation walk (set by the guess)."""
     preconditioner: list[list[ufl.Form | None]] | None = None
     """Block matrix the iterative linear solver builds its preconditioner from
-    (``_preconditioner``); the Jacobian itself is the derivative of ``residual``."""
+    (``_preconditioner``)."""
+    jacobian: list[list[ufl.Form | None]] | None = None
+    """The primal-dual Jacobian (``solver.dual``); None: the derivative of ``residual``."""
+    dual: DualStress | None = None
 
     @property
     def unknowns(self) -> list[fem.Function]:
@@ -177,16 +185,37 @@ class GranularForms:
             self.load_path = None
 
     def assemble_mass_flux(self, boundary: str) -> float:
-        """Mass flux out through ``boundary`` [kg/(m s)], summed over ranks."""
+        """int rho u.n over ``boundary`` [kg/(m s)], summed over ranks."""
         local = fem.assemble_scalar(fem.form(self.mass_flux[boundary]))
         return self.mesh.comm.allreduce(local)
 
+    def free_outflow_flux(self, boundary: str, facets: np.ndarray) -> float:
+        """Mass flux out through a free outlet (``Opening.free_outflow``) as the mass
+        equation carries it [kg/(m s)]: its own integral minus the mass equation's
+        residual tested with the outlet's nodal indicator. Its pressure is prescribed, so
+        the mass equation is not tested there; this is the flux that balances what the
+        other openings carry (the discrete balance is exact for it), while the integral
+        at the outlet feels the under-resolved dilation of p -> 0 (docs/decisions/orifice.md)."""
+        space = self.pressure.function_space
+        indicator = fem.Function(space)
+        dofs = fem.locate_dofs_topological(space, self.mesh.topology.dim - 1, facets)
+        indicator.x.array[dofs] = 1.0
+        test = self.residual[1].arguments()[0]
+        tested = fem.form(ufl.replace(self.residual[1], {test: indicator}))
+        residual = self.mesh.comm.allreduce(fem.assemble_scalar(tested))
+        return self.assemble_mass_flux(boundary) - residual * self.scales.mass_residual
+
+    @property
+    def _stored(self) -> list[fem.Function]:
+        """The unknowns, then the dual stress direction if there is one."""
+        return self.unknowns + ([self.dual.dual] if self.dual is not None else [])
+
     def state(self) -> list[np.ndarray]:
-        """Copy of the unknowns' arrays (ghosts included)."""
-        return [f.x.array.copy() for f in self.unknowns]
+        """Copy of the unknowns' arrays (ghosts included; the dual's last)."""
+        return [f.x.array.copy() for f in self._stored]
 
     def restore(self, state: list[np.ndarray]) -> None:
-        for f, values in zip(self.unknowns, state, strict=True):
+        for f, values in zip(self._stored, state, strict=True):
             f.x.array[:] = values
 
 
@@ -226,10 +255,16 @@ class _Terms:
     def n(self) -> ufl.FacetNormal:
         return ufl.FacetNormal(self.mesh)
 
-    def sigma(self, w: Any, r: Any) -> Any:
-        """sigma = -r I + 2 eta D(w), eq. (mod3) with the viscosity (eta2)."""
-        eta = self.fields["viscosity"]
-        return -r * ufl.Identity(self.mesh.geometry.dim) + 2 * eta * ufl.sym(ufl.grad(w))
+    direction: Any = None       # S of the deviatoric stress p_+ G S (None: 2 D(u) / |gamma_dot|_eps)
+
+    def sigma(self) -> Any:
+        """sigma = -p I + p_+ G S, eq. (mod3) with the viscosity (eta2): S = 2 D(u) /
+        |gamma_dot|_eps, or the primal-dual Jacobian's S (``DualStress``)."""
+        f = self.fields
+        S = self.direction if self.direction is not None \
+            else 2 * ufl.sym(ufl.grad(self.u)) / f["regularized_shear_rate"]
+        return -self.p * ufl.Identity(self.mesh.geometry.dim) \
+            + f["floored_pressure"] * f["friction"] * S
 
 
 def _constitutive_fields(law: RegularisedLaw, u: Any, p: Any) -> dict[str, Any]:
@@ -237,13 +272,14 @@ def _constitutive_fields(law: RegularisedLaw, u: Any, p: Any) -> dict[str, Any]:
     D = ufl.sym(ufl.grad(u))
     shear_rate_squared = 2 * ufl.inner(D, D)
     shear_rate_eps = law.shear_rate(shear_rate_squared)
-    p_plus = law.floored_pressure(p)
-    inertial_number = law.inertial_number(shear_rate_eps, p_plus)
-    phi = law.solid_fraction(inertial_number)
+    pressure = ufl.variable(p)
+    p_plus = law.floored_pressure(pressure)
+    phi = law.solid_fraction(shear_rate_eps, p_plus)
     friction = law.friction(phi)
     return {"shear_rate": ufl.sqrt(shear_rate_squared), "regularized_shear_rate": shear_rate_eps,
-            "floored_pressure": p_plus, "inertial_number": inertial_number,
-            "solid_fraction": phi, "friction": friction,
+            "floored_pressure": p_plus,
+            "inertial_number": law.inertial_number(shear_rate_eps, p_plus),
+            "solid_fraction": phi, "dphi_dp": ufl.diff(phi, pressure), "friction": friction,
             "viscosity": law.viscosity(p_plus, friction, shear_rate_eps),
             "density": law.grain_density * phi}
 
@@ -301,10 +337,10 @@ def _momentum(t: _Terms) -> ufl.Form:
     needs no boundary term on the openings and keeps the Jacobian's inertia block free of
     the mass residual.
     """
-    u, p, v = t.u, t.p, t.tests[0]
+    u, v = t.u, t.tests[0]
     rho, g = t.fields["density"], t.c["gravity"]
     return (t.c["inertia"] * rho * ufl.dot(ufl.dot(ufl.grad(u), u), v)
-            + ufl.inner(t.sigma(u, p), ufl.grad(v)) - rho * ufl.dot(g, v)) * t.dx
+            + ufl.inner(t.sigma(), ufl.grad(v)) - rho * ufl.dot(g, v)) * t.dx
 
 
 def _mass(t: _Terms) -> ufl.Form:
@@ -323,7 +359,7 @@ def _pressure_stabilization(t: _Terms) -> ufl.Form:
 
     Through the EoS the density depends on p (rho = rho_p F^-1(I), I ~ p^(-1/2)), so the
     mass equation div(rho u) = 0 transports p along the streamlines with the velocity
-    beta = (d rho/d p) u = rho_p |dphi/dI| I / (2 p) u. Galerkin P1 has no control of that
+    beta = (d rho/d p) u = rho_p |dphi/dp| u. Galerkin P1 has no control of that
     transport across the streamlines: a developing flow grows streamwise pressure stripes
     from its inlet, one cell wide. The term (Burman & Hansbo's CIP, with |beta| for the
     crosswind modes)
@@ -334,12 +370,8 @@ def _pressure_stabilization(t: _Terms) -> ufl.Form:
     developed chute, p uniform); it is weakly consistent, O(h^2 |grad grad p|) per facet.
     """
     f, law = t.fields, t.law
-    I_var = ufl.variable(f["inertial_number"])
-    dphi_dI = ufl.diff(law.rheology.F_inverse(I_var, backend="ufl", constants=law.constants),
-                       I_var)
     speed = ufl.sqrt(ufl.dot(t.u, t.u) + law.eps_u * law.eps_u)
-    beta = law.grain_density * abs(dphi_dI) * f["inertial_number"] \
-        / (2 * f["floored_pressure"]) * speed
+    beta = law.grain_density * abs(f["dphi_dp"]) * speed
     h_f = ufl.FacetArea(t.mesh)
     dS = ufl.Measure("dS", domain=t.mesh, metadata=t.dx.metadata())
     return t.c["pressure_stabilization"] * h_f("+") * h_f("+") * ufl.avg(beta) \
@@ -367,9 +399,9 @@ def _coulomb_wall(t: _Terms, tag: int, tan_delta: fem.Constant
     """Nitsche's Coulomb wall, eq. (culomb) (module docstring): the momentum terms, and
     the secant (Picard) friction tan(delta) sigma_n+ (du_t . v_t) / |u_t|_eps_u that the
     iterative solver's preconditioner uses (``_preconditioner``)."""
-    u, p, v, n = t.u, t.p, t.tests[0], t.n
+    u, v, n = t.u, t.tests[0], t.n
     eta = t.fields["viscosity"]
-    sigma_nn = ufl.dot(n, ufl.dot(t.sigma(u, p), n))
+    sigma_nn = ufl.dot(n, ufl.dot(t.sigma(), n))
     u_n, v_n = ufl.dot(u, n), ufl.dot(v, n)
     u_t, v_t = u - u_n * n, v - v_n * n
     h_n = 2 * ufl.CellVolume(t.mesh) / ufl.FacetArea(t.mesh)   # cell height over the facet
@@ -455,6 +487,10 @@ def _boundary_terms(t: _Terms, domain: DomainMesh,
             out.momentum.append(momentum)
             out.mass.append(mass)
             out.bcs += _dirichlet(V, facets, bc.zero_velocity_components)
+            if bc.free_outflow:      # p = s on it (the Opening docstring)
+                Q = t.spaces[1]
+                dofs = fem.locate_dofs_topological(Q, t.mesh.topology.dim - 1, facets)
+                out.bcs.append(fem.dirichletbc(out.constants[name], dofs, Q))
         else:
             raise TypeError(f"unknown boundary condition {bc!r} on {name!r}")
     return out
@@ -540,13 +576,32 @@ def build_problem(domain: DomainMesh, grains: Grains,
     if flow_rate is not None:
         total += mass_scale * _flow_rate(t, domain.boundaries[flow_rate.boundary], flow_rate)
     residual = ufl.extract_blocks(total)
+    dual, jacobian = _primal_dual(t, total, momentum_scale) \
+        if options.linearization == "primal_dual" else (None, None)
     return GranularForms(
         mesh=mesh, velocity=unknowns[0], pressure=unknowns[1],
         multiplier=unknowns[2] if len(unknowns) == 3 else None, residual=residual,
         bcs=bounds.bcs, constants=c, derived=_derived(t), mass_flux=bounds.mass_flux,
         boundary_conditions=dict(conditions), boundary_constants=bounds.constants,
         preconditioner=_preconditioner(t, residual, bounds.friction_secant,
-                                       momentum_scale, mass_scale))
+                                       momentum_scale, mass_scale),
+        jacobian=jacobian, dual=dual)
+
+
+def _primal_dual(t: _Terms, total: ufl.Form, momentum_scale: Any
+                 ) -> tuple[DualStress, list[list[ufl.Form | None]]]:
+    """The dual stress direction and the Jacobian of ``total`` with the bulk momentum's S
+    linearised by it (``solver.dual``); the boundary terms keep the primal S."""
+    def rate(w: Any) -> Any:
+        D = ufl.sym(ufl.grad(w))
+        return t.law.shear_rate(2 * ufl.inner(D, D))
+    dual = DualStress(t.u, rate, t.options.quadrature_degree)
+    primal = momentum_scale * _momentum(t)
+    t.direction = dual.direction(t.u)
+    total_pd = total - primal + momentum_scale * _momentum(t)
+    t.direction = None
+    jacobian = derivative_block(ufl.extract_blocks(total_pd), t.unknowns, list(t.trials))
+    return dual, [list(row) for row in jacobian]
 
 
 def _scales(c: dict[str, fem.Constant]) -> Scales:

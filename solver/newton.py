@@ -21,6 +21,8 @@ continues to its end at t = 1. Stages before the last are converged loosely
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 import dataclasses
 import math
 import time
@@ -262,7 +264,8 @@ class ContinuationSolver:
               initial_state_is_limit: bool = False,
               start_at: tuple[float, float] | None = None,
               checkpoint_decades: float | None = None,
-              max_iterations: int | None = None) -> SolveResult:
+              max_iterations: int | None = None,
+              stop_when: Callable[[float], bool] | None = None) -> SolveResult:
         """Walk the schedule (and the forms' load path) from the current state.
 
         initial_state_is_limit: the current state solves the unregularised (eps = 0)
@@ -271,7 +274,8 @@ class ContinuationSolver:
         without back-off (a state that nearly solves the problem there). checkpoint_decades:
         keep ``checkpoint`` (see the class docstring). max_iterations: Newton iterations
         per stage in this walk, if fewer than NewtonOptions' (an attempt that should
-        converge quickly or not at all).
+        converge quickly or not at all). stop_when(eps_hat): after each converged stage of
+        the last eps walk, True ends it there (the accuracy asked for is reached).
         """
         snes, self.checkpoint, self.converged_state = self.snes, None, None
         schedule = self.schedule if start_at is None else self.schedule.starting_at(*start_at)
@@ -284,7 +288,7 @@ class ContinuationSolver:
         stages: list[StageRecord] = []
         counts = [0, 0]
         outcome = self._walks(schedule, stages, counts, on_stage, initial_state_is_limit,
-                              checkpoint_decades)
+                              checkpoint_decades, stop_when)
         eps_hat, eps_u_hat = self.forms.regularization
         if outcome.reached:
             self.converged_state = Checkpoint(eps_hat, eps_u_hat, self.forms.state())
@@ -299,7 +303,8 @@ class ContinuationSolver:
 
     def _walks(self, schedule: EpsSchedule, stages: list[StageRecord], counts: list[int],
                on_stage: Callable[[StageRecord], None] | None, anchored: bool,
-               checkpoint_decades: float | None) -> WalkOutcome:
+               checkpoint_decades: float | None,
+               stop_when: Callable[[float], bool] | None) -> WalkOutcome:
         """The eps walk, split around the load path's walk if the forms carry one."""
         path = self.forms.load_path
         eps_walks = [schedule] if path is None else _split_for_load(schedule, path)
@@ -310,7 +315,9 @@ class ContinuationSolver:
         for index, eps_walk in enumerate(eps_walks):
             keep = None if checkpoint_decades is None or (path is not None and index == 0) \
                 else eps_walk.decades - checkpoint_decades
-            outcome = self._walk_eps(eps_walk, stages, counts, on_stage, anchor, keep)
+            last = index == len(eps_walks) - 1
+            outcome = self._walk_eps(eps_walk, stages, counts, on_stage, anchor, keep,
+                                     stop_when if last else None)
             anchor = None
             last_failure = outcome.last_failure or last_failure
             if outcome.reached and index == 0 and path is not None:
@@ -322,13 +329,15 @@ class ContinuationSolver:
 
     def _walk_eps(self, schedule: EpsSchedule, stages: list[StageRecord], counts: list[int],
                   on_stage: Callable[[StageRecord], None] | None, anchor: tuple | None,
-                  checkpoint_from: float | None) -> WalkOutcome:
+                  checkpoint_from: float | None,
+                  stop_when: Callable[[float], bool] | None) -> WalkOutcome:
         parameter = _EpsParameter(self.forms, schedule)
 
-        def keep(position: float) -> None:
+        def keep(position: float) -> bool:
             if self.checkpoint is None and checkpoint_from is not None \
                     and position >= checkpoint_from:
                 self.checkpoint = Checkpoint(*schedule.point(position), self.forms.state())
+            return stop_when is not None and stop_when(schedule.point(position)[0])
         return walk(_Stages(self.snes, stages, counts, on_stage), parameter, schedule.policy,
                     anchor=anchor, on_converged=keep)
 

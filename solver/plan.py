@@ -12,13 +12,15 @@ The plan of a run (``plan``):
 1. a shortcut, if there is one: the previous run's state of a sweep (``WarmStart``) at
    its regularisation, or an accurate guess (the regularised 1D chute) at the final eps
    with a few iterations (``solver.newton.direct_max_iterations``);
-2. the full walk from the case's own guess, if there was no shortcut or it failed;
-3. new walks from the case's own guess with the continuation start moved by
-   ``PRESSURE_CARRYING_RETRY_SHIFTS`` decades, after a state whose traction-free opening
-   carries pressure (``solver.quantities.check_free_openings``), each after the last.
+2. the full walk from the case's own guess, if there was no shortcut or it failed.
+
+``summary.json`` ``attempts`` counts the attempts run (1 is the goal: a shortcut that
+fails costs one more).
 """
 
 from __future__ import annotations
+
+import solver.environment  # noqa: F401  (MPI before dolfinx)
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,13 +32,7 @@ from mpi4py import MPI
 from solver.case import Case
 from solver.fields import sample
 from solver.forms import GranularForms
-from solver.newton import Checkpoint, ContinuationSolver, EpsSchedule, SolveResult
-
-PRESSURE_CARRYING_RETRY_SHIFTS = (-0.5, 0.5)
-"""Decades by which the continuation start moves for a new walk from the case's own guess
-after a state whose traction-free orifice carries pressure: a different first eps leads
-the walk to a different discrete state (measurements:
-docs/decisions/pressure-carrying-states.md)."""
+from solver.newton import Checkpoint, ContinuationSolver, SolveResult
 
 Outcomes = list[str]
 
@@ -49,7 +45,6 @@ class Attempt:
     when: Callable[[Outcomes], bool]
     start: Callable[[], None] = lambda: None
     solve: dict[str, Any] = field(default_factory=dict)   # ContinuationSolver.solve kwargs
-    schedule: EpsSchedule | None = None                   # None: the solver's own
     announce: str = ""                                     # said before it runs
 
 
@@ -72,7 +67,6 @@ def run_plan(solver: ContinuationSolver, attempts: list[Attempt],
              **callbacks: Any) -> PlanOutcome:
     """Run the attempts whose ``when`` holds (module docstring); ``accept`` returns why a
     converged state is refused, or None. ``callbacks``: on_iteration, on_stage."""
-    base_schedule = solver.schedule
     result: SolveResult | None = None
     outcomes: Outcomes = []
     labels: list[str] = []
@@ -83,7 +77,6 @@ def run_plan(solver: ContinuationSolver, attempts: list[Attempt],
         if attempt.announce:
             say(attempt.announce)
         attempt.start()
-        solver.schedule = attempt.schedule or base_schedule
         step = solver.solve(**attempt.solve, **callbacks)
         result = step if result is None else result.then(step)
         labels.append(attempt.label)
@@ -95,7 +88,6 @@ def run_plan(solver: ContinuationSolver, attempts: list[Attempt],
         if outcomes[-1] == "failed" and attempt.label == "shortcut":
             say(f"the shortcut failed ({step.message}): the case's own guess and the full "
                 "continuation")
-    solver.schedule = base_schedule
     return PlanOutcome(result, outcomes, rejection, labels)
 
 
@@ -107,35 +99,21 @@ def after_failure(outcomes: Outcomes) -> bool:
     return not outcomes or outcomes[-1] == "failed"
 
 
-def after_rejection(outcomes: Outcomes) -> bool:
-    """The last attempt was rejected, or failed after an earlier rejection."""
-    return bool(outcomes) and (outcomes[-1] == "rejected"
-                               or (outcomes[-1] == "failed" and "rejected" in outcomes))
-
-
 def plan(case: Case, forms: GranularForms, shortcut: Attempt | None, anchored: bool,
-         schedule: EpsSchedule) -> list[Attempt]:
-    """The attempts of a run (module docstring). The walks start from the case's own
-    guess and load path as they are now; ``anchored``: that guess solves the eps = 0
-    problem (the exact 1D chute) and anchors the predictor."""
+         stop_when: Callable[[float], bool] | None = None) -> list[Attempt]:
+    """The attempts of a run (module docstring). The walk starts from the case's own guess
+    and load path as they are now; ``anchored``: that guess solves the eps = 0 problem
+    (the exact 1D chute) and anchors the predictor; ``stop_when``: the walk's early end
+    (``ContinuationSolver.solve``)."""
     own_guess, own_path = forms.state(), forms.load_path
-    checkpoint = case.solver.continuation.warm_start_decades
 
     def own_start() -> None:
         forms.restore(own_guess)
         forms.load_path = own_path
-    attempts = [shortcut] if shortcut is not None else []
-    attempts.append(Attempt("walk", after_failure, own_start if shortcut else (lambda: None),
-                            {"initial_state_is_limit": anchored,
-                             "checkpoint_decades": checkpoint}))
-    for shift in PRESSURE_CARRYING_RETRY_SHIFTS:
-        shifted = schedule.shifted_start(shift)
-        attempts.append(Attempt(
-            f"walk from eps_hat = {shifted.eps_hat[0]:.3g}", after_rejection, own_start,
-            {"checkpoint_decades": checkpoint}, shifted,
-            "the orifice carries pressure: again from the case's own guess, continuation "
-            f"from eps_hat = {shifted.eps_hat[0]:.3g}"))
-    return attempts
+    walk = Attempt("walk", after_failure, own_start if shortcut else (lambda: None),
+                   {"initial_state_is_limit": anchored, "stop_when": stop_when,
+                    "checkpoint_decades": case.solver.continuation.warm_start_decades})
+    return [shortcut, walk] if shortcut is not None else [walk]
 
 
 @dataclass

@@ -6,7 +6,10 @@ returns plain numbers; ``converged_summary`` collects those every run reports.
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 import math
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -29,19 +32,34 @@ def _assemble(forms: GranularForms, integrand: Any) -> float:
     return forms.mesh.comm.allreduce(fem.assemble_scalar(fem.form(integrand)))
 
 
+def outflow(forms: GranularForms, scene: Scene, name: str) -> float:
+    """Mass flux out through opening ``name`` [kg/(m s)] of the solved domain: through a
+    free outlet the flux the mass equation carries (``GranularForms.free_outflow_flux``),
+    elsewhere int rho u.n."""
+    bc = scene.boundary_conditions[name]
+    if isinstance(bc, Opening) and bc.free_outflow:
+        return forms.free_outflow_flux(name, scene.domain.facets(name))
+    return forms.assemble_mass_flux(name)
+
+
 def mass_flows(forms: GranularForms, scene: Scene) -> tuple[float, float]:
     """(in, out) through the openings, kg/(m s), whole width."""
-    flux = {name: forms.assemble_mass_flux(name) for name in scene.outflow + scene.inflow}
-    out = sum(flux[n] for n in scene.outflow) * scene.width_factor
-    inflow = -sum(flux[n] for n in scene.inflow) * scene.width_factor
+    out = sum(outflow(forms, scene, n) for n in scene.outflow) * scene.width_factor
+    inflow = -sum(forms.assemble_mass_flux(n) for n in scene.inflow) * scene.width_factor
     return inflow, out
+
+
+def outlet_integral(forms: GranularForms, scene: Scene) -> float:
+    """int rho u.n over the outflow openings, whole width [kg/(m s)]: below the outflow of a
+    free outlet by the dilation at p -> 0 that its first cells do not resolve."""
+    return sum(forms.assemble_mass_flux(n) for n in scene.outflow) * scene.width_factor
 
 
 def outflow_solid_fraction(forms: GranularForms, scene: Scene, mass_out: float,
                            grain_density: float) -> float:
-    """Mean solid fraction of the outflow, mass flux ``mass_out`` (``mass_flows``, whole
-    width) / (rho_p volume flux): the discharge's bulk density over rho_p (a silo's
-    orifice dilates below phi_max)."""
+    """Mean solid fraction on the outflow openings, int rho u.n (``outlet_integral``, whole
+    width) / (rho_p int u.n): the discharge's bulk density over rho_p (a silo's orifice
+    dilates below phi_max)."""
     n = ufl.FacetNormal(forms.mesh)
     volume = scene.width_factor * sum(_assemble(forms, ufl.dot(forms.velocity, n)
                                                 * scene.domain.ds(name))
@@ -181,11 +199,13 @@ def chute_diagnosis(case: Case, ref: ChuteReference | None) -> dict[str, Any] | 
 def converged_summary(case: Case, forms: GranularForms, scene: Scene,
                       chute: ChuteReference | None) -> dict[str, Any]:
     """The derived quantities of every converged run (summary.json keys)."""
-    inflow, outflow = mass_flows(forms, scene)
+    inflow, out = mass_flows(forms, scene)
+    at_outlet = outlet_integral(forms, scene)
     summary: dict[str, Any] = {
-        "mass_flow_rate": outflow, "mass_flow_in": inflow,
-        "mass_balance_relative_error": abs(inflow - outflow) / max(abs(outflow), 1e-300),
-        "outflow_solid_fraction": outflow_solid_fraction(forms, scene, outflow,
+        "mass_flow_rate": out, "mass_flow_in": inflow,
+        "mass_balance_relative_error": abs(inflow - out) / max(abs(out), 1e-300),
+        "outlet_integral": at_outlet,
+        "outflow_solid_fraction": outflow_solid_fraction(forms, scene, at_outlet,
                                                          case.material.grain_density),
         "wall_normal_velocity_rms": wall_normal_velocity(forms, scene),
         "pressure_min": pressure_min(forms),
@@ -195,3 +215,43 @@ def converged_summary(case: Case, forms: GranularForms, scene: Scene,
     if chute is not None:
         summary["chute_vs_1d"] = chute_check(case, chute, forms)
     return summary
+
+
+@dataclass
+class RegularizationError:
+    """The discharge rate's dependence on eps along a walk, and when it is small enough.
+
+    The rate of a regularised solution approaches its eps = 0 limit like Q(eps) = Q_0 +
+    C eps^a (a ~ 0.8 for the silos of docs/silo/regularization). From the last three
+    stages the exponent a = ln((Q_1 - Q_2) / (Q_2 - Q_3)) / ln(eps_1 / eps_2) (clipped to
+    [0.25, 2]) gives the remaining change |Q_3 - Q_0| ~ |Q_2 - Q_3| / ((eps_2/eps_3)^a - 1);
+    with two stages the last change itself stands for it. ``add`` says when that is below
+    ``accuracy`` times the rate."""
+
+    accuracy: float
+    history: list[tuple[float, float]] = field(default_factory=list)   # (eps_hat, rate)
+
+    def add(self, eps_hat: float, rate: float) -> bool:
+        self.history.append((eps_hat, rate))
+        error = self.remaining()
+        return error is not None and error <= self.accuracy * abs(rate)
+
+    def remaining(self) -> float | None:
+        """The estimated |Q(eps_last) - Q(0)| (None before two stages)."""
+        if len(self.history) < 2:
+            return None
+        (e2, q2), (e3, q3) = self.history[-2:]
+        change = abs(q2 - q3)
+        if len(self.history) < 3 or e2 <= e3:
+            return change
+        e1, q1 = self.history[-3]
+        if (q1 - q2) * (q2 - q3) <= 0 or e1 <= e2:
+            return change
+        a = min(2.0, max(0.25, math.log(abs(q1 - q2) / max(change, 1e-300)) / math.log(e1 / e2)))
+        return change / ((e2 / e3) ** a - 1)
+
+    def summary(self) -> dict[str, Any]:
+        """summary.json ``regularization``: the walk's rates and where it stopped."""
+        return {"accuracy": self.accuracy, "eps_hat": [e for e, _ in self.history],
+                "mass_flow_rate": [q for _, q in self.history],
+                "remaining_error_estimate": self.remaining()}

@@ -362,7 +362,7 @@ class RegularisedChute:
 
     ``solver.forms`` replaces |gamma_dot| by |gamma_dot|_eps = sqrt(u'^2 + eps^2), p by
     its smooth floor p_+, caps the inertial number (I_max) and regularises the slip
-    direction with eps_u. In the fully developed chute (u' = du/dy, y from the
+    direction with eps_u (``solver.regularization``). In the fully developed chute (u' = du/dy, y from the
     centreline) the momentum balance (chute2) still gives the shear stress from the
     weight above, tau(y) = rho_p g int_0^y phi, and (eta2), (EoS) with these
     regularisations make it, pointwise,
@@ -420,7 +420,7 @@ class _RegularisedChuteProblem:
 
     def phi_of(self, rate: np.ndarray, p_plus: float) -> np.ndarray:
         law = self.law
-        return law.solid_fraction(law.inertial_number(law.shear_rate(rate**2), p_plus))
+        return law.solid_fraction(law.shear_rate(rate**2), p_plus)
 
     def log_stress(self, z: np.ndarray, p_plus: float) -> np.ndarray:
         return np.log(self.law.shear_stress(np.exp(z), p_plus))

@@ -14,11 +14,15 @@ and the regularised Coulomb slip direction u_t / sqrt(|u_t|^2 + eps_u^2) (culomb
 ``RegularisedLaw`` holds these once; its parameters are floats (numpy backend) or UFL
 expressions of ``fem.Constant``s (UFL backend), so the forms compile once.
 
-The cap on I: where p vanishes (a traction-free orifice and its edges) I grows without
-bound and the Pouliquen phi = phi_max - (phi_max - phi_min) I turns negative; the cap
-(default 1.5, just past the I = 1 where the preset reaches phi_min) keeps phi >= phi_max
-- 1.5 (phi_max - phi_min) and changes nothing in dense flow (relative (I/I_max)^8 / 8:
-1e-9 at the chutes' I = 0.15).
+The cap on I: where p vanishes (a free outlet) I grows without bound and the Pouliquen
+phi = phi_max - (phi_max - phi_min) I turns negative; the cap (default 1.5, just past the
+I = 1 where the preset reaches phi_min) keeps phi >= phi_max - 1.5 (phi_max - phi_min) and
+changes nothing in dense flow (relative (I/I_max)^8 / 8: 1e-9 at the chutes' I = 0.15).
+The floor: where the pressure vanishes (a free outlet, p = 0) I grows without bound, and
+the grains dilate to F^-1(I_max) in a layer where p < (d |gamma_dot| / I_max)^2 rho_p, a
+fraction of a grain thick; the floor spreads that layer over the pressure range p_floor,
+and at a free outlet p_floor is tied to the outlet's cells (``solver.scenes``), so that
+the layer spans about one cell and vanishes with it (docs/decisions/orifice.md).
 
 The regularisation parameters are dimensionless in the case file (``Scales``):
 eps = eps_hat sqrt(|g|/d), eps_u = eps_u_hat sqrt(|g| d), p_floor = p_floor_hat rho_p |g| d.
@@ -124,18 +128,23 @@ class RegularisedLaw:
         return p_plus - self.pressure_floor * self.pressure_floor / (4 * p_plus)
 
     def inertial_number(self, shear_rate_eps: Any, p_plus: Any) -> Any:
-        """I = d |gamma_dot|_eps sqrt(rho_p / p_+), eq. (EoS)."""
+        """I = d |gamma_dot|_eps sqrt(rho_p / p_+), eq. (EoS): the flow's inertial number
+        (output, well-posedness)."""
         sqrt = _math(self.backend)[0]
         return self.grain_diameter * shear_rate_eps * sqrt(self.grain_density / p_plus)
 
-    def capped(self, inertial_number: Any) -> Any:
-        """I / (1 + (I / I_max)^8)^(1/8): the inertial number that F^-1 sees."""
-        return inertial_number / (1 + (inertial_number / self.inertial_number_cap) ** 8) ** 0.125
+    def capped_inertial_number(self, shear_rate_eps: Any, p_plus: Any) -> Any:
+        """The inertial number that F^-1 sees: I / (1 + (I / I_max)^8)^(1/8) with
+        I = d |gamma_dot|_eps sqrt(rho_p / p_+), written as A / (p_+^4 + (A / I_max)^8)^(1/8),
+        A = d |gamma_dot|_eps sqrt(rho_p), which is finite for every p_+ >= 0."""
+        sqrt = _math(self.backend)[0]
+        A = self.grain_diameter * shear_rate_eps * sqrt(self.grain_density)
+        return A / (p_plus ** 4 + (A / self.inertial_number_cap) ** 8) ** 0.125
 
-    def solid_fraction(self, inertial_number: Any) -> Any:
-        """phi = F^-1(capped I)."""
-        return self.rheology.F_inverse(self.capped(inertial_number), backend=self.backend,
-                                       constants=self.constants)
+    def solid_fraction(self, shear_rate_eps: Any, p_plus: Any) -> Any:
+        """phi = F^-1(capped I), eq. (EoS)."""
+        return self.rheology.F_inverse(self.capped_inertial_number(shear_rate_eps, p_plus),
+                                       backend=self.backend, constants=self.constants)
 
     def friction(self, solid_fraction: Any) -> Any:
         """G(phi), eq. (hyps) for the preset."""
@@ -150,9 +159,10 @@ class RegularisedLaw:
         return 1 / _math(self.backend)[0](slip_speed_squared + self.eps_u * self.eps_u)
 
     def shear_stress(self, shear_rate: Any, p_plus: Any) -> Any:
-        """eta |gamma_dot| in simple shear at |gamma_dot| = shear_rate (numpy)."""
+        """eta |gamma_dot| in simple shear at |gamma_dot| = shear_rate and the floored
+        pressure p_+ (numpy)."""
         rate_eps = self.shear_rate(shear_rate * shear_rate)
-        phi = self.solid_fraction(self.inertial_number(rate_eps, p_plus))
+        phi = self.solid_fraction(rate_eps, p_plus)
         return self.viscosity(p_plus, self.friction(phi), rate_eps) * shear_rate
 
     @property

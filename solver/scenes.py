@@ -36,6 +36,12 @@ class Scene:
     outflow: tuple[str, ...]         # boundaries the grains leave through
     inflow: tuple[str, ...]          # boundaries the grains may enter through
 
+    @property
+    def free_outlets(self) -> tuple[str, ...]:
+        """Outflow openings the grains leave freely (``Opening.free_outflow``)."""
+        return tuple(n for n in self.outflow
+                     if getattr(self.boundary_conditions[n], "free_outflow", False))
+
 
 def grains(case: Case) -> Grains:
     return Grains(grain_diameter=case.material.grain_diameter,
@@ -104,8 +110,9 @@ def build_scene(case: Case, comm: MPI.Comm, reference: ChuteReference | None = N
         flow_rate = FlowRate(boundary="outlet", mass_flow_rate=mdot)
     else:
         floor = case.floor if case.floor is not None else case.walls
-        for name, condition in (("floor", wall_condition(floor)), ("orifice", Opening()),
-                                ("outlet", Opening()),
+        for name, condition in (("floor", wall_condition(floor)),
+                                ("orifice", Opening(free_outflow=True)),
+                                ("outlet", Opening(free_outflow=True)),
                                 ("top", Opening(normal_stress=surcharge)),
                                 ("inlet", Opening(normal_stress=surcharge))):
             if name in names:
@@ -116,6 +123,22 @@ def build_scene(case: Case, comm: MPI.Comm, reference: ChuteReference | None = N
     outflow = tuple(k for k in ("outlet", "orifice") if k in conditions)
     inflow = tuple(k for k in ("inlet", "top") if k in conditions)
     return Scene(domain, grains(case), conditions, flow_rate, width_factor, outflow, inflow)
+
+
+def outlet_pressure_floor(case: Case, scene: Scene) -> float:
+    """The pressure floor [rho_p |g| d] of a scene with free outlets: at least
+    ``solver.regularization.outlet_floor`` times rho_b |g| h, h the outlets' mean cell size
+    along them, rho_b = rho_p phi_max: the pressure over about one cell above the outlet,
+    over which the floor spreads the dilation at p -> 0 (``solver.regularization``); it
+    vanishes with h. The case's ``pressure_floor`` where there is no free outlet."""
+    floor = case.solver.regularization.pressure_floor
+    if not scene.free_outlets:
+        return floor
+    domain = scene.domain
+    h = max(domain.length(n) / domain.num_facets(n) for n in scene.free_outlets)
+    m = case.material
+    outlet = case.solver.regularization.outlet_floor * m.rheology.phi_max * h / m.grain_diameter
+    return max(floor, outlet)
 
 
 def janssen_pressure(depth: np.ndarray, saturated: float, surcharge: float,

@@ -11,11 +11,12 @@ and VTK output. Every failure is written through ``OutputFolder.fail`` and raise
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import solver.environment  # noqa: F401  (MPI before dolfinx)
 import numpy as np
@@ -29,11 +30,11 @@ from solver.newton import ContinuationSolver, EpsSchedule, SolveResult
 from solver.output import OutputFolder, profile_points, write_profile
 from solver.plan import Attempt, PlanOutcome, WarmStart, first, plan, run_plan
 from solver.progress import Progress
-from solver.quantities import (check_free_openings, chute_diagnosis, converged_summary,
-                               free_opening_pressures)
+from solver.quantities import (RegularizationError, check_free_openings, chute_diagnosis,
+                               converged_summary, free_opening_pressures, mass_flows)
 from solver.reference import ChuteReference
 from solver.runs import chute_reference
-from solver.scenes import Scene, build_scene
+from solver.scenes import Scene, build_scene, outlet_pressure_floor
 from solver.snes import IterationEvent, NewtonOptions
 
 OUTPUT_FIELDS = ("solid_fraction", "inertial_number", "shear_rate", "viscosity", "friction",
@@ -61,6 +62,27 @@ class _Run:
     guess_time_s: float
     events: list[IterationEvent] = field(default_factory=list)
     opening_pressures: dict[str, float] = field(default_factory=dict)   # of the last state
+    regularization: RegularizationError | None = None   # the rate along the eps walk
+
+    @property
+    def rate_is_a_result(self) -> bool:
+        """No flow rate is imposed: the discharge rate is what the run computes."""
+        return self.scene.flow_rate is None
+
+    def stop_when(self) -> Callable[[float], bool] | None:
+        """The eps walk's early end: the rate's remaining change in eps below
+        ``solver.accuracy`` (``RegularizationError``); None if no accuracy is asked or the
+        rate is imposed."""
+        accuracy = self.case.solver.accuracy
+        if accuracy is None or not self.rate_is_a_result:
+            return None
+
+        def done(eps_hat: float) -> bool:
+            history = self.regularization.history if self.regularization else []
+            if not history or eps_hat > history[-1][0]:      # a new attempt's walk
+                self.regularization = RegularizationError(accuracy)
+            return self.regularization.add(eps_hat, mass_flows(self.forms, self.scene)[1])
+        return done
 
     @property
     def fully_developed_chute(self) -> bool:
@@ -135,9 +157,12 @@ def _set_up(case: Case, comm: MPI.Comm, progress: Progress, say) -> _Run:
 
 
 def build_forms(case: Case, scene: Scene) -> GranularForms:
-    """The forms of ``case`` on its scene, with the case's solver options."""
+    """The forms of ``case`` on its scene, with the case's solver options and the scene's
+    pressure floor (``solver.scenes.outlet_pressure_floor``)."""
+    options = dataclasses.replace(FormOptions.from_solver(case.solver),
+                                  pressure_floor_hat=outlet_pressure_floor(case, scene))
     return build_problem(scene.domain, scene.grains, scene.boundary_conditions,
-                         scene.flow_rate, options=FormOptions.from_solver(case.solver))
+                         scene.flow_rate, options=options)
 
 
 def _shortcut(run: _Run, warm_start: WarmStart | None, warm: dict[str, Any], say
@@ -155,7 +180,7 @@ def _shortcut(run: _Run, warm_start: WarmStart | None, warm: dict[str, Any], say
             forms.load_path = None
             warm["used"] = True
         return Attempt("shortcut", first, start,
-                       {"start_at": warm_start.regularization,
+                       {"start_at": warm_start.regularization, "stop_when": run.stop_when(),
                         "checkpoint_decades": case.solver.continuation.warm_start_decades},
                        announce=f"warm start from the previous solution at eps_hat = "
                                 f"{warm_start.regularization[0]:.3g}")
@@ -181,8 +206,7 @@ def _solve(run: _Run, warm_start: WarmStart | None, warm: dict[str, Any],
         run.opening_pressures = free_opening_pressures(run.forms, run.scene)
         return check_free_openings(run.case, run.opening_pressures, run.scene)
     shortcut = _shortcut(run, warm_start, warm, say)
-    attempts = plan(run.case, run.forms, shortcut, run.fully_developed_chute,
-                    run.solver.schedule)
+    attempts = plan(run.case, run.forms, shortcut, run.fully_developed_chute, run.stop_when())
     outcome = run_plan(run.solver, attempts, accept, say, on_iteration=on_iteration,
                        on_stage=progress.on_stage)
     if shortcut is not None and warm.get("used"):
@@ -198,10 +222,9 @@ def _solve_summary(run: _Run, outcome: PlanOutcome, warm: dict[str, Any],
     base = {"newton_iterations": result.total_iterations, "dofs": run.forms.dofs,
             "ranks": run.forms.mesh.comm.size, "initial_guess_time_s": run.guess_time_s,
             "attempts": len(outcome.labels), "newton": newton_summary(result),
-            "warm_start": warm,
-            "new_walks_after_pressure_on_orifice": sum(label.startswith("walk from")
-                                                       for label in outcome.labels),
-            "free_opening_pressure": run.opening_pressures if usable else {}}
+            "warm_start": warm, "free_opening_pressure": run.opening_pressures if usable else {}}
+    if run.regularization is not None:
+        base["regularization"] = run.regularization.summary()
     if math.isfinite(one_solve):
         base["linear_solve_time_s"] = one_solve
         base["cost_in_linear_solves"] = result.wall_time_s / one_solve

@@ -9,6 +9,8 @@ convergence test is ours (``NewtonOptions``), in the dimensionless norms of the 
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 import itertools
 import math
 import time
@@ -153,7 +155,7 @@ class SnesProblem:
         self.prefix = f"granflow_{next(_prefix_counter)}_"
         iterative = newton.linear_solver == "iterative"
         self.problem = dolfinx.fem.petsc.NonlinearProblem(
-            forms.residual, forms.unknowns, bcs=forms.bcs, kind="mpi",
+            forms.residual, forms.unknowns, bcs=forms.bcs, kind="mpi", J=forms.jacobian,
             P=forms.preconditioner if iterative else None,
             petsc_options_prefix=self.prefix, petsc_options=newton.petsc_options())
         self._near_null: list[PETSc.Vec] = []
@@ -172,6 +174,9 @@ class SnesProblem:
         self._stage = 0
         self.snes.setConvergenceTest(self._converged)
         self.snes.setMonitor(self._monitor)
+        self.dual_initialized = False
+        if forms.dual is not None:
+            self.snes.setUpdate(self._update_dual)
 
     @property
     def snes(self) -> PETSc.SNES:
@@ -184,6 +189,9 @@ class SnesProblem:
 
         def counted(snes_, x, J_, P_, *a, **k):
             self.jacobian_assemblies += 1
+            if self.forms.dual is not None:
+                dolfinx.fem.petsc.assign(x, self.forms.unknowns)
+                self.forms.dual.freeze()
             return assemble(snes_, x, J_, P_, *a, **k)
         self.snes.setJacobian(counted, J, P, args=args, kargs=kargs)
 
@@ -270,6 +278,15 @@ class SnesProblem:
             return reason.DIVERGED_MAX_IT
         return reason.ITERATING
 
+    def _update_dual(self, snes: PETSc.SNES, iteration: int) -> None:
+        """The dual stress direction after each Newton step (``solver.dual``)."""
+        dolfinx.fem.petsc.assign(snes.getSolution(), self.forms.unknowns)
+        if iteration == 0:
+            self.forms.dual.start(initialize=not self.dual_initialized)
+            self.dual_initialized = True
+        else:
+            self.forms.dual.after_step()
+
     def _monitor(self, snes: PETSc.SNES, iteration: int, residual_norm: float) -> None:
         if iteration > 0:
             self._linear_iterations.append(snes.getKSP().getIterationNumber())
@@ -328,6 +345,8 @@ class SnesProblem:
         self.snes.setJacobian(assemble, J, P, args=args, kargs=kargs)
         self.snes.setConvergenceTest("default")
         self.snes.cancelMonitor()
+        if self.forms.dual is not None:
+            self.snes.setUpdate(None)
         for vec in (self._weights, self._work, *self._near_null):
             vec.destroy()
         del self.problem, self._jacobian

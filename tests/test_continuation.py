@@ -186,3 +186,19 @@ def test_stops_after_max_stages():
                                                      max_stages=4))
     assert not outcome.reached and outcome.message == "stopped after 4 stages"
     assert len(toy.trials) == 4 and outcome.position == pytest.approx(0.3)
+
+
+def test_a_walk_can_end_early_at_the_final_tolerance():
+    toy = Toy(radius=10.0)
+    finals = []
+    original = toy.solve
+
+    def solve(stage, final):
+        finals.append(final)
+        return original(stage, final)
+    toy.solve = solve
+    outcome = walk(toy, Line(toy, 0.0, 10.0), policy(first_step=1.0, max_step=1.0),
+                   on_converged=lambda position: position >= 3.0)
+    assert outcome.reached and outcome.position == 3.0 and toy.value == 3.0
+    assert toy.trials == [0.0, 1.0, 2.0, 3.0, 3.0]     # the last one again, final
+    assert finals == [False, False, False, False, True]

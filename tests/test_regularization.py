@@ -48,7 +48,7 @@ def law_fields(law: RegularisedLaw, rate_squared, p) -> dict:
     rate_eps = law.shear_rate(rate_squared)
     p_plus = law.floored_pressure(p)
     inertial = law.inertial_number(rate_eps, p_plus)
-    phi = law.solid_fraction(inertial)
+    phi = law.solid_fraction(rate_eps, p_plus)
     friction = law.friction(phi)
     return {"rate_eps": rate_eps, "p_plus": p_plus, "inertial_number": inertial, "phi": phi,
             "friction": friction, "viscosity": law.viscosity(p_plus, friction, rate_eps),
@@ -77,10 +77,15 @@ def test_floor_is_smooth_positive_and_invertible():
 
 
 def test_cap_limits_the_inertial_number_and_leaves_dense_flow_alone():
+    """I / (1 + (I/I_max)^8)^(1/8) of I = d |gamma_dot|_eps sqrt(rho_p / p_+): I at dense
+    flow, I_max at p_+ = 0, falling as p_+ grows."""
     law = numpy_law()
-    assert law.capped(np.float64(0.15)) == pytest.approx(0.15, rel=1e-8)
-    assert law.capped(np.float64(1e6)) == pytest.approx(1.5, rel=1e-12)
-    assert np.all(np.diff(law.capped(np.geomspace(1e-3, 1e3, 50))) >= 0)   # saturates
+    rate = np.float64(20.0)
+    dense = (D * 20.0 / 0.15) ** 2 * RHO_P          # the p at which I = 0.15
+    assert law.capped_inertial_number(rate, dense) == pytest.approx(0.15, rel=1e-8)
+    assert law.capped_inertial_number(rate, np.float64(0.0)) == pytest.approx(1.5, rel=1e-14)
+    p = np.linspace(0.0, 1.0, 101) * dense
+    assert np.all(np.diff(law.capped_inertial_number(rate, p)) <= 0)
 
 
 def test_scales_and_the_shear_stress_of_simple_shear():
