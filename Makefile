@@ -1,11 +1,11 @@
 # granflow: two commands on a fresh machine
 #   make demo   install into .venv and run the default case
-#   make test   install into .venv and run the tests
+#   make test   install into .venv, run the linter and the tests
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 CASE   ?= cases/chute_fully_developed.yaml
 
-.PHONY: demo test install clean
+.PHONY: demo test lint install clean
 
 $(VENV)/.installed: pyproject.toml
 	@bash tools/find_python.sh >/dev/null
@@ -19,7 +19,10 @@ install: $(VENV)/.installed
 demo: install
 	$(VENV)/bin/granflow run $(CASE)
 
-test: install
+lint: install
+	$(VENV)/bin/ruff check .
+
+test: lint
 	$(PY) -m pytest -q
 
 clean:

@@ -30,9 +30,3 @@ output:
     - {name: axis, start: [0.0, 0.0], end: [0.0, 0.2], points: 401}
     - {name: wall, start: [0.05, 0.0], end: [0.05, 0.2], points: 401}
     - {name: mid, start: [0.0, 0.1], end: [0.05, 0.1], points: 201}
-solver:
-  regularization:
-    pressure_floor: 1.0       # p_floor = rho_p g d (the silo default): sqrt(p) stays finite along
-                              # the free orifice. The rate moves with it (16.57 / 15.88 / 15.78
-                              # kg/(m s) at 3 / 1 / 0.85, coarse mesh); below ~0.8 Newton finds no
-                              # traction-free orifice (docs/silo/pressure_floor/README.md)

@@ -333,6 +333,10 @@ class SolverOptions(_Strict):
         1.0e-3, "relative accuracy asked of a computed discharge rate (silo, hopper): the eps "
         "walk ends once the rate's remaining change in eps, extrapolated from the last stages, "
         "is below it (summary regularization); null: walk to regularization.shear_rate_eps")
+    error_estimate: bool = _field(
+        True, "computed discharge rates (silo, hopper): estimate the rate's error from the same "
+        "case on a mesh twice as coarse (first order) plus the regularisation's remaining "
+        "change (summary mass_flow_rate_error_estimate); a second, cheaper solve")
     time_limit_s: Positive = _field(3600.0, "wall-time bound of the Newton/continuation walk; "
                                     "past it the run fails (exit 3)", "s")
 

@@ -134,11 +134,53 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     summary = {"status": "converged", "solver": "fem", **base,
                **converged_summary(case, run.forms, run.scene,
                                    run.chute if run.fully_developed_chute else None)}
+    summary.update(_error_estimate(run, summary["mass_flow_rate"], one_solve, comm, say))
     _write_results(case, fields, folder, comm)
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")
     folder.publish(summary if comm.rank == 0 else {})
     return summary, solution
+
+
+MESH_SAFETY = 3.0
+"""Safety factor of a two-grid error estimate with an assumed order (Roache's grid
+convergence index): the silo's rate converges at an observed order of 1.4 from the case
+mesh on, but the coarser mesh of the pair is not in that range yet
+(docs/silo/error_estimate.md)."""
+
+
+def _error_estimate(run: _Run, rate: float, one_solve: float, comm: MPI.Comm, say
+                    ) -> dict[str, Any]:
+    """summary.json ``mass_flow_rate_error_estimate`` of a computed discharge rate: Roache's
+    grid convergence index of the mesh pair h, 2h (both cell sizes x 2, walked to the same
+    final eps), MESH_SAFETY |Q_h - Q_2h| / (2^p - 1) with the order p = 1 that the outlet's
+    floor ~ h allows, plus the regularisation's remaining change (``RegularizationError``). Empty where the rate is
+    imposed or ``solver.error_estimate`` is off; None with the reason if the coarse solve
+    fails."""
+    if not run.rate_is_a_result or not run.case.solver.error_estimate:
+        return {}
+    say("error estimate: the same case on a mesh twice as coarse")
+    data = run.case.model_dump(mode="json")
+    data["mesh"].update(cell_size=2 * run.case.mesh.cell_size,
+                        wall_cell_size=2 * run.case.mesh.wall_cell_size)
+    eps_hat, eps_u_hat = run.forms.regularization       # the coarse walk ends where this did
+    data["solver"].update(accuracy=None, error_estimate=False)
+    data["solver"]["regularization"].update(shear_rate_eps=eps_hat, slip_eps=eps_u_hat)
+    coarse = _set_up(Case.model_validate(data), comm, Progress(), lambda text: None)
+    try:
+        outcome = _solve(coarse, None, {"used": False}, Progress(), lambda text: None)
+    finally:
+        coarse.solver.close()
+    regularization = run.regularization.remaining() if run.regularization else None
+    info: dict[str, Any] = {"coarse_dofs": coarse.forms.dofs, "regularization": regularization,
+                            "cost_in_linear_solves": outcome.result.wall_time_s / one_solve}
+    if not outcome.accepted:
+        info["reason"] = f"the coarse solve failed: {outcome.result.message}"
+        return {"mass_flow_rate_error_estimate": None, "error_estimate": info}
+    coarse_rate = mass_flows(coarse.forms, coarse.scene)[1]
+    info.update(coarse_mass_flow_rate=coarse_rate, mesh=MESH_SAFETY * abs(rate - coarse_rate))
+    return {"mass_flow_rate_error_estimate": info["mesh"] + (regularization or 0.0),
+            "error_estimate": info}
 
 
 def _set_up(case: Case, comm: MPI.Comm, progress: Progress, say) -> _Run:

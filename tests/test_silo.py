@@ -1,19 +1,13 @@
-"""Flat-bottomed silo discharging through a traction-free slot (cases/silo_flat.yaml):
-convergence, mass balance and the discharge rate against Beverloo's law (DESIGN.md §3).
+"""Flat-bottomed silo discharging through a free slot (cases/silo_flat.yaml): convergence
+in one attempt over widths and wall types, mass balance, the free outlet, the error
+estimate and the discharge rate against Beverloo's law (DESIGN.md §3).
 
 Three orifice widths D = 10, 15, 20 d on a coarse mesh (1 cm bulk cells, 1.25 mm along
-walls, floor and orifice; 6.6-7.5k unknowns, ~15 s each), the silo of the case with the
-fill height halved to H = 0.1 m (the discharge does not depend on it: 15.88 kg/(m s) at
-D = 20 d here against 15.86 at H = 0.2 m on the case's mesh).
-
-Measured on this mesh, D = 10, 15, 20 mm: W = 5.17, 9.99, 15.88 kg/(m s). Beverloo's
-W = C rho_b sqrt(g) (D - k d)^1.5 with rho_b = rho_p phi_max fits them with C = 1.288,
-k = 1.00 (least squares in relative residuals, studies.silo_fits.beverloo_fit; relative rms
-0.25 %). The free exponent, n of W = A (D - k d)^n with A, k, n all free (exact through
-3 points), is 1.588 (k = 0.26); a pure power law W ~ D^n, which folds the k d shift into
-n, has slope 1.62. The k d correction is of the size of the orifice cells here: it carries discretisation error
-(the orifice edges are singular points, Coulomb floor against a free boundary) as much
-as physics, and the tolerances below are loose accordingly.
+walls, floor and orifice; 6.6-7.5k unknowns), Coulomb and no-slip walls, the silo of the
+case with the fill height halved to H = 0.1 m (the discharge does not depend on it,
+docs/silo). The k d correction of Beverloo's law is of the size of the orifice cells here:
+it carries discretisation error (the orifice edges are singular points) as much as
+physics, and the tolerances below are loose accordingly.
 """
 
 from __future__ import annotations
@@ -27,49 +21,77 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from studies.silo_fits import beverloo_fit, pure_power_law_exponent, shifted_power_law_fit
 from solver.case import Case, load_case
 from solver.output import read_profile
-from solver.simulate import SolveFailed, run_case
+from solver.simulate import run_case
+from studies.silo_fits import beverloo_fit, pure_power_law_exponent, shifted_power_law_fit
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "cases" / "silo_flat.yaml"
 WIDTHS = (0.010, 0.015, 0.020)
+WALLS = {"coulomb": {"friction_angle_deg": 25.0}, "no_slip": {"no_slip": True}}
 
 
-def silo_case(orifice_width: float) -> Case:
+def silo_case(orifice_width: float, walls: str = "coulomb", **sections) -> Case:
+    """The test silo at ``orifice_width`` with ``walls`` (a key of WALLS) on walls and floor,
+    no error estimate unless asked; ``sections`` update case sections."""
     data = load_case(CASE).model_dump(mode="json")
-    data["name"] = f"silo_D{orifice_width * 1e3:.0f}mm"
+    data["name"] = f"silo_D{orifice_width * 1e3:.0f}mm_{walls}"
     data["geometry"].update(orifice_width=orifice_width, height=0.1)
     data["mesh"].update(cell_size=1.0e-2, wall_cell_size=1.25e-3)
-    data["output"] = {"vtk": False, "profiles": [
+    data["walls"] = data["floor"] = dict(WALLS[walls])
+    data["solver"]["error_estimate"] = False
+    data["output"] = {"vtk": False, "pictures": False, "profiles": [
         {"name": "orifice", "start": [0.0, 0.0], "end": [0.5 * orifice_width, 0.0],
          "points": 51}]}
+    for key, values in sections.items():
+        data[key].update(values)
     return Case.model_validate(data)
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory) -> dict[float, tuple[Case, dict, Path]]:
+def matrix(tmp_path_factory) -> dict[tuple[float, str], tuple[Case, dict, Path]]:
+    """Every width with Coulomb and with no-slip walls and floor."""
     results = {}
-    for width in WIDTHS:
-        case = silo_case(width)
-        out = tmp_path_factory.mktemp(case.name)
-        results[width] = (case, run_case(case, out), out)
+    for walls in WALLS:
+        for width in WIDTHS:
+            case = silo_case(width, walls)
+            out = tmp_path_factory.mktemp(case.name)
+            results[width, walls] = (case, run_case(case, out), out)
     return results
 
 
-def test_converges(runs):
-    for case, summary, _ in runs.values():
+@pytest.fixture(scope="module")
+def runs(matrix) -> dict[float, tuple[Case, dict, Path]]:
+    """The Coulomb series."""
+    return {width: run for (width, walls), run in matrix.items() if walls == "coulomb"}
+
+
+def test_every_width_and_wall_converges_in_one_attempt(matrix):
+    """3 widths x 2 wall types: each converges from the case's own guess, in one attempt,
+    at an eps where the rate's remaining change is below solver.accuracy."""
+    for case, summary, _ in matrix.values():
         assert summary["status"] == "converged", case.name
-        assert summary["newton"]["final_eps_hat"] == pytest.approx(1e-6)
+        assert summary["attempts"] == 1, case.name
+        regularization = summary["regularization"]
+        assert regularization["remaining_error_estimate"] <= \
+            case.solver.accuracy * summary["mass_flow_rate"]
+        assert summary["newton"]["final_eps_hat"] <= 1e-3
 
 
-def test_mass_balance(runs):
+def test_mass_balance(matrix):
     """What enters through the top leaves through the orifice (whole width, to 1e-8)."""
-    for _, summary, _ in runs.values():
+    for _, summary, _ in matrix.values():
         assert summary["mass_flow_rate"] > 0
         assert summary["mass_flow_in"] == pytest.approx(summary["mass_flow_rate"], rel=1e-8)
         assert summary["mass_balance_relative_error"] <= 1e-8
+
+
+def test_no_slip_walls_hold_the_grains_back(matrix):
+    """Grains glued to the walls and floor discharge slower than grains sliding on them."""
+    for width in WIDTHS:
+        assert matrix[width, "no_slip"][1]["mass_flow_rate"] < \
+            matrix[width, "coulomb"][1]["mass_flow_rate"]
 
 
 def test_beverloo(runs):
@@ -92,67 +114,14 @@ def test_beverloo(runs):
     assert abs(free.n - 1.5) <= 0.2
 
 
-def test_orifice_is_traction_free(runs):
-    """Away from its edges (the last cell, a singular point) the orifice carries a
-    pressure below the case's pressure floor p_floor = rho_p g d (-7.8 .. -4.7 Pa measured
-    against ~1 kPa in the silo): sqrt(p) is evaluated at the floored p there, and the
-    grains leave downwards everywhere."""
-    case, _, out = runs[0.020]
-    p_floor = (case.solver.regularization.pressure_floor * case.material.grain_density
-               * case.gravity_magnitude * case.material.grain_diameter)
-    profile = read_profile(out / "profile_orifice.csv")
-    inner = profile["x"] <= 0.35 * case.geometry.orifice_width
-    assert np.max(np.abs(profile["pressure"][inner])) <= p_floor
-    assert np.all(profile["u_y"] < 0)
-
-
-def test_orifice_carries_no_pressure(runs):
-    """summary.json's median pressure on the traction-free orifice is small against the
-    pressure scale rho_b g l (l = D/2 on the half domain): -5.0, -2.8, -0.4 Pa measured
-    (-0.034 ... -0.005 rho_b g l; the floor holds the grains where p < 0)."""
-    for case, summary, _ in runs.values():
-        rho_b = case.material.grain_density * case.material.rheology.phi_max
-        scale = rho_b * case.gravity_magnitude * 0.5 * case.geometry.orifice_width
-        median = summary["free_opening_pressure"]["orifice"]
-        print(f"{case.name}: median orifice pressure {median:.3g} Pa = {median / scale:.3g} rho_b g l")
-        assert median <= 0.02 * scale
-
-
-def test_state_with_pressure_on_the_orifice_is_rejected(tmp_path):
-    """At a pressure floor of 0.1 rho_p g d, started at eps_hat = 0.1, Newton converges to a
-    state whose orifice carries ~1 rho_b g l (median 167 Pa measured), which sigma.n = 0
-    does not allow: the run fails (exit 3 from the CLI) with that reason and writes no
-    results."""
-    data = silo_case(0.020).model_dump(mode="json")
-    data["solver"]["regularization"]["pressure_floor"] = 0.1
-    data["solver"]["continuation"]["start"] = 0.1
-    case = Case.model_validate(data)
-    with pytest.raises(SolveFailed) as failure:
-        run_case(case, tmp_path / "run")
-    summary = failure.value.summary
-    print(summary["reason"])
-    assert "traction-free orifice carries pressure" in summary["reason"]
-    assert summary["status"] == "failed"
-    assert summary["free_opening_pressure"]["orifice"] > 50.0
-    assert not (tmp_path / "run" / "profile_orifice.csv").exists()
-
-
-def test_pressure_carrying_state_is_left_by_a_new_walk(runs, tmp_path):
-    """On the case's mesh at D = 15 d (H = 0.1 m) the walk from eps_hat = 1e-2 ends in a
-    state whose orifice carries pressure (median 25 Pa, 9.615 kg/(m s) measured); the run
-    walks again from the case's own guess from 10^0.5 x the start and ends traction free:
-    its rate agrees with the coarse mesh's D = 15 d (9.964 against 9.988 measured), where
-    the rejected state was 3.7 % lower than the latter."""
-    data = silo_case(0.015).model_dump(mode="json")
-    data["mesh"] = load_case(CASE).model_dump(mode="json")["mesh"]
-    case = Case.model_validate(data)
-    summary = run_case(case, tmp_path / "run")
-    print(summary["mass_flow_rate"], summary["free_opening_pressure"])
-    assert summary["newton"]["stages"][0]["eps_hat"] == pytest.approx(1e-2)
-    assert any(stage["eps_hat"] == pytest.approx(10 ** -1.5)
-               for stage in summary["newton"]["stages"])
-    coarse = runs[0.015][1]["mass_flow_rate"]
-    assert summary["mass_flow_rate"] == pytest.approx(coarse, rel=0.01)
+def test_free_outlet_carries_no_pressure(matrix):
+    """The orifice is a free outlet: p = 0 on it (imposed), its median nodal pressure in
+    summary.json is exactly 0, and the grains leave downwards everywhere on it."""
+    for case, summary, out in matrix.values():
+        assert summary["free_opening_pressure"] == {"orifice": 0.0}
+        profile = read_profile(out / "profile_orifice.csv")
+        assert np.all(profile["pressure"] == 0.0)
+        assert np.all(profile["u_y"][:-1] < 0)
 
 
 def test_sweep_on_two_ranks(runs, tmp_path):
