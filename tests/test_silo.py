@@ -124,6 +124,34 @@ def test_free_outlet_carries_no_pressure(matrix):
         assert np.all(profile["u_y"][:-1] < 0)
 
 
+def test_rate_does_not_depend_on_the_outlet_floor(runs, tmp_path):
+    """Halving the pressure floor at the outlet (solver.regularization.outlet_floor, the
+    floor over the outlet's cells) moves the rate by at most 0.3 % (0.21 % measured at
+    D = 20 d; -0.03 % for the next halving)."""
+    case, summary, _ = runs[0.020]
+    floor = case.solver.regularization.outlet_floor
+    halved = silo_case(0.020, solver={"regularization": {
+        **case.solver.regularization.model_dump(mode="json"), "outlet_floor": floor / 2}})
+    rate = run_case(halved, tmp_path / "halved")["mass_flow_rate"]
+    print(f"rate {summary['mass_flow_rate']:.6g} -> {rate:.6g} with the floor halved")
+    assert rate == pytest.approx(summary["mass_flow_rate"], rel=3e-3)
+
+
+def test_error_estimate_brackets_a_finer_run(tmp_path):
+    """mass_flow_rate_error_estimate (the mesh pair h, 2h and the regularisation) covers
+    the change to a run on a mesh sqrt(2) finer (D = 20 d)."""
+    case = silo_case(0.020, solver={"error_estimate": True})
+    summary = run_case(case, tmp_path / "case")
+    finer = silo_case(0.020, mesh={"cell_size": 1.0e-2 / 2**0.5,
+                                   "wall_cell_size": 1.25e-3 / 2**0.5})
+    fine_rate = run_case(finer, tmp_path / "finer")["mass_flow_rate"]
+    estimate = summary["mass_flow_rate_error_estimate"]
+    print(f"rate {summary['mass_flow_rate']:.6g} +- {estimate:.3g}; finer mesh {fine_rate:.6g}; "
+          f"{summary['error_estimate']}")
+    assert 0 < estimate < 0.5 * summary["mass_flow_rate"]
+    assert abs(summary["mass_flow_rate"] - fine_rate) <= estimate
+
+
 def test_sweep_on_two_ranks(runs, tmp_path):
     """`mpirun -n 2 granflow sweep --set top.surcharge=50,100` on the D = 20 d silo: one CSV
     row per run; the first (from the case's own guess) gives the serial run's rate, the
