@@ -29,7 +29,10 @@ def _field(default: Any = ..., description: str = "", unit: str = "-", **kw: Any
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Unknown keys and non-finite numbers (.inf, .nan, also inside lists and mappings) are
+    errors: no key of a case means anything at infinity."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class RheologyModel(_Strict):
@@ -243,11 +246,12 @@ class Continuation(_Strict):
     step_decades: Positive = _field(0.5, "first and largest continuation step, in decades of eps")
     min_step_decades: Positive = _field(1.0 / 32, "smallest step tried after failed steps before "
                                         "giving up")
-    max_stages: int = _field(40, "bound on continuation stages (failed ones included)", ge=1)
+    max_stages: int = _field(40, "bound on continuation stages (failed ones included)", ge=1,
+                             le=10_000)
     grow: float = _field(2.0, "factor on the step after an easy stage", gt=1)
     shrink: float = _field(0.5, "factor on the step after a failed stage", gt=0, lt=1)
     easy_iterations: int = _field(6, "a stage with at most this many Newton iterations is easy",
-                                  ge=1)
+                                  ge=1, le=10_000)
     backoff_decades: Positive = _field(1.0, "if the very first stage fails, start this many "
                                        "decades of eps higher")
     max_backoff_decades: float = _field(2.0, "at most this many decades above `start`", ge=0)
@@ -262,7 +266,7 @@ class Continuation(_Strict):
 class Newton(_Strict):
     """Each stage: PETSc SNES newtonls with a line search, LU by MUMPS."""
 
-    max_iterations: int = _field(25, "Newton iterations per continuation stage", ge=1)
+    max_iterations: int = _field(25, "Newton iterations per continuation stage", ge=1, le=10_000)
     rtol: Positive = _field(1.0e-12, "relative (dimensionless) residual tolerance")
     atol: Positive = _field(1.0e-9, "absolute (dimensionless) residual tolerance")
     step_tolerance: Positive = _field(1.0e-7, "converged when no unknown changes by more than "
@@ -277,10 +281,11 @@ class Newton(_Strict):
     step_test_residual: Positive = _field(
         1.0e-4, "the step tests apply only below this dimensionless residual")
     min_lambda: Positive = _field(1.0e-6, "smallest line-search step, relative to the Newton step")
-    mumps_workspace_percent: int = _field(100, "MUMPS workspace increase (ICNTL(14))", ge=0)
+    mumps_workspace_percent: int = _field(100, "MUMPS workspace increase (ICNTL(14))", ge=0,
+                                          le=100_000)
     direct_max_iterations: int = _field(
         10, "iterations allowed at the final eps from an accurate guess (the regularised 1D "
-        "chute needs 5) before the continuation takes over", ge=1)
+        "chute needs 5) before the continuation takes over", ge=1, le=10_000)
 
 
 class LoadContinuation(_Strict):
@@ -290,7 +295,7 @@ class LoadContinuation(_Strict):
     first_step: Positive = _field(0.25, "first step in t (the load's fraction of the way)")
     max_step: Positive = _field(0.5, "largest step in t")
     min_step: Positive = _field(1.0 / 256, "smallest step in t before giving up")
-    max_stages: int = _field(60, "bound on the stages of the load walk", ge=1)
+    max_stages: int = _field(60, "bound on the stages of the load walk", ge=1, le=10_000)
     surcharge_eps_hat: Positive = _field(
         1.0e-4, "developing chute: eps_hat at which the surcharge is walked (the plug is "
         "rigid there; at larger eps it creeps in the ill-posed range and Newton stalls)")
@@ -442,12 +447,40 @@ def _split_key(error: dict[str, Any]) -> tuple[tuple[Any, ...], str]:
     return loc, message
 
 
+_UNION_MEMBERS = ("str", "int", "float", "bool")
+"""Location tags pydantic adds for the members of a union (``solver.petsc_options`` values)."""
+
+
+def _problems(err: ValidationError, where: str) -> list[str]:
+    """One line per key path, ``"<where>: <key.path>: <problem>"``; the members of a union
+    (``solver.petsc_options`` values) fail together but are one problem."""
+    groups: dict[str, list[tuple[dict[str, Any], str, bool]]] = {}
+    for error in err.errors():
+        loc, message = _split_key(error)
+        member = bool(loc) and loc[-1] in _UNION_MEMBERS
+        groups.setdefault(_key_path(loc[:-1] if member else loc), []).append(
+            (error, message, member))
+    return [f"{where}: {path}: {_group_message(items)}" for path, items in groups.items()]
+
+
+def _group_message(items: list[tuple[dict[str, Any], str, bool]]) -> str:
+    """The problems at one key path; a failed union says what it accepts."""
+    error, _, member = items[0]
+    if not member:
+        return "; ".join(dict.fromkeys(message for _, message, _ in items))
+    finite = any(e["type"] == "finite_number" for e, _, _ in items)
+    accepted = "a finite number" if finite else "a string, a number or true/false"
+    return f"must be {accepted} (got {error['input']!r})"
+
+
 def _message(error: dict[str, Any]) -> str:
     kind, msg = error["type"], error["msg"]
     if kind == "extra_forbidden":
         return "unknown key"
     if kind == "missing":
         return "required key is missing"
+    if kind == "int_parsing_size":
+        return f"too large for an integer (got {error['input']!r})"
     if kind == "union_tag_invalid":
         return f"unknown kind {error['input'].get('kind')!r}; expected chute, silo, hopper or msh"
     if kind == "union_tag_not_found":
@@ -481,11 +514,7 @@ def validate_case(data: dict[str, Any], where: str, folder: Path = Path(".")) ->
     try:
         case = Case.model_validate(data)
     except ValidationError as err:
-        problems = []
-        for error in err.errors():
-            loc, message = _split_key(error)
-            problems.append(f"{where}: {_key_path(loc)}: {message}")
-        raise CaseError(problems) from None
+        raise CaseError(_problems(err, where)) from None
     if isinstance(case.geometry, MshGeometry):
         msh = case.geometry.file if case.geometry.file.is_absolute() else folder / case.geometry.file
         if not msh.is_file():
