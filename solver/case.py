@@ -532,7 +532,7 @@ def physical_checks(case: Case) -> tuple[list[str], list[str]]:
     warnings: list[str] = []
     rheology = case.material.rheology.build()
     for problem in rheology.check():
-        errors.append(f"material.rheology: {problem}")
+        errors.append(f"material.rheology.{problem}")
     if errors:
         return errors, warnings
     if case.material.rheology.model == "custom" and rheology.F_inverse_source is None:

@@ -48,16 +48,31 @@ class RheologyError(ValueError):
     """An F/G/F_inverse expression that cannot be used."""
 
 
+NUMBER = "_number"
+"""What a number of an expression is compiled into a call of: numpy's float64 for the numpy
+backend (1/0 and 9**9**9 give inf, as everywhere else in numpy, instead of raising or
+running for ever with Python's numbers), float for UFL."""
+
+
 def _numpy_functions() -> dict[str, Any]:
     return {"sqrt": np.sqrt, "exp": np.exp, "log": np.log, "tanh": np.tanh,
-            "atan": np.arctan, "abs": np.abs, "pi": math.pi}
+            "atan": np.arctan, "abs": np.abs, "pi": np.float64(math.pi), NUMBER: np.float64}
 
 
 def _ufl_functions() -> dict[str, Any]:
     import ufl
 
     return {"sqrt": ufl.sqrt, "exp": ufl.exp, "log": ufl.ln, "tanh": ufl.tanh,
-            "atan": ufl.atan, "abs": abs, "pi": math.pi}
+            "atan": ufl.atan, "abs": abs, "pi": math.pi, NUMBER: float}
+
+
+class _Numbers(ast.NodeTransformer):
+    """Every constant c (a real number: ``compile_expression`` checked) becomes
+    _number(c) (see NUMBER)."""
+
+    def visit_Constant(self, node: ast.Constant) -> ast.AST:
+        call = ast.Call(ast.Name(NUMBER, ast.Load()), [ast.Constant(float(node.value))], [])
+        return ast.copy_location(call, node)
 
 
 def compile_expression(source: str, variables: tuple[str, ...]) -> CodeType:
@@ -76,6 +91,10 @@ def compile_expression(source: str, variables: tuple[str, ...]) -> CodeType:
         if isinstance(node, ast.Call) and not (
                 isinstance(node.func, ast.Name) and node.func.id in FUNCTION_NAMES):
             raise RheologyError(f"only the listed functions may be called: {source!r}")
+        if isinstance(node, ast.Constant) and (isinstance(node.value, bool)
+                                               or not isinstance(node.value, (int, float))):
+            raise RheologyError(f"only real numbers may appear: {source!r}")
+    tree = ast.fix_missing_locations(_Numbers().visit(tree))
     return compile(tree, "<rheology>", "eval")
 
 
@@ -109,13 +128,17 @@ class Rheology:
         if which not in self._code:
             raise RheologyError(f"no {which} expression given")
         values = dict(self.parameters if constants is None else constants)
-        namespace = _numpy_functions() if backend == "numpy" else _ufl_functions()
+        numpy = backend == "numpy"
+        if numpy:
+            values = {k: np.float64(v) for k, v in values.items()}
+        namespace = _numpy_functions() if numpy else _ufl_functions()
         namespace.update(values)
-        if "phi" in variables:
-            variables = {**variables, "phit": (values["phi_max"] - variables["phi"])
-                         / (values["phi_max"] - values["phi_min"])}
-        namespace.update(variables)
-        return eval(self._code[which], {"__builtins__": {}}, namespace)  # noqa: S307 (checked AST)
+        with np.errstate(all="ignore"):     # numpy: inf/NaN results are the caller's to check
+            if "phi" in variables:
+                variables = {**variables, "phit": (values["phi_max"] - variables["phi"])
+                             / (values["phi_max"] - values["phi_min"])}
+            namespace.update(variables)
+            return eval(self._code[which], {"__builtins__": {}}, namespace)  # noqa: S307
 
     def F(self, phi: Any, backend: str = "numpy", constants: dict[str, Any] | None = None) -> Any:
         """Inertial number as a function of phi (EoS, F = h^-1/2)."""
@@ -157,26 +180,29 @@ class Rheology:
         return np.where(g <= self.G_jammed, self.phi_max, 0.5 * (lo + hi))
 
     def check(self, samples: int = 201) -> list[str]:
-        """Physical sanity of the functions on (0, phi_max]; returns problems found."""
+        """Physical sanity of the functions on (0, phi_max]; returns the problems found,
+        each "<F | G | F_inverse>: <what is wrong>"."""
         problems: list[str] = []
         phi = np.linspace(self.phi_max, 1e-3 * self.phi_max, samples)
         with np.errstate(all="ignore"):
             F, G = self.F(phi), self.G(phi)
         F, G = np.broadcast_to(F, phi.shape), np.broadcast_to(G, phi.shape)
-        if not (np.all(np.isfinite(F)) and np.all(np.isfinite(G))):
-            problems.append("F or G is not finite on 0 < phi <= phi_max")
+        for name, values in (("F", F), ("G", G)):
+            if not np.all(np.isfinite(values)):
+                problems.append(f"{name}: not finite on 0 < phi <= phi_max")
+        if problems:
             return problems
         if abs(F[0]) > 1e-12:
-            problems.append(f"F(phi_max) must be 0 (jammed), got {F[0]:.3g}")
+            problems.append(f"F: must be 0 at phi_max (jammed), got {F[0]:.3g}")
         if np.any(np.diff(F) <= 0):
-            problems.append("F must increase as phi decreases below phi_max")
+            problems.append("F: must increase as phi decreases below phi_max")
         if np.any(np.diff(G) < 0):
-            problems.append("G must not decrease as phi decreases below phi_max")
+            problems.append("G: must not decrease as phi decreases below phi_max")
         if self.F_inverse_source is not None:
             with np.errstate(all="ignore"):
                 back = self.F_inverse(F)
             if not np.allclose(back, phi, rtol=1e-8, atol=1e-10):
-                problems.append("F_inverse(F(phi)) != phi: F_inverse is not the inverse of F")
+                problems.append("F_inverse: F_inverse(F(phi)) != phi, not the inverse of F")
         return problems
 
 
