@@ -12,7 +12,19 @@ import gmsh
 import numpy as np
 
 from .domain import BOUNDARY_IDS, DOMAIN_ID, DomainMesh
-from .session import build_on_root
+from .session import build_on_root, gmsh_model
+
+
+class MshFileError(ValueError):
+    """A .msh file that gmsh cannot read or that holds no usable 2D mesh."""
+
+    case_key = "geometry.file"
+
+
+class MshBoundaryError(ValueError):
+    """Boundary names that do not match the physical groups of a .msh file."""
+
+    case_key = "geometry.boundaries"
 
 
 def _normalize(boundaries: Mapping[str, Sequence[str | int] | str | int]) -> dict[str, list[str | int]]:
@@ -54,18 +66,13 @@ def from_msh(
     path = Path(path)
 
     def build() -> dict[str, int]:
-        if not path.is_file():
-            raise FileNotFoundError(f"from_msh: no such mesh file: {path}")
-        try:
-            gmsh.merge(str(path))
-        except Exception as exc:
-            raise ValueError(f"from_msh: gmsh cannot read {path}: {exc}") from exc
+        _merge(path)
         if gmsh.model.getDimension() != 2:
-            raise ValueError(f"from_msh: {path} holds a {gmsh.model.getDimension()}D mesh; granflow needs 2D")
+            raise MshFileError(f"from_msh: {path} holds a {gmsh.model.getDimension()}D mesh; granflow needs 2D")
         _, xyz, _ = gmsh.model.mesh.getNodes()
         z = xyz[2::3]
         if len(z) and np.ptp(z) > 1e-12 * max(np.ptp(xyz[0::3]), np.ptp(xyz[1::3]), 1e-300):
-            raise ValueError(f"from_msh: {path} is not a mesh in the xy-plane (z varies)")
+            raise MshFileError(f"from_msh: {path} is not a mesh in the xy-plane (z varies)")
         found = [(d, t, gmsh.model.getPhysicalName(d, t)) for d, t in gmsh.model.getPhysicalGroups()]
         by_key: dict[str | int, tuple[int, int]] = {}
         for d, t, n in found:
@@ -79,20 +86,20 @@ def from_msh(
             curves[name] = []
             for g in groups:
                 if g not in by_key:
-                    raise ValueError(
+                    raise MshBoundaryError(
                         f"from_msh: {path} has no physical group {g!r} (asked for boundary {name!r}); "
                         f"its physical groups are: {_describe(found) or 'none'}"
                     )
                 d, t = by_key[g]
                 if d != 1:
-                    raise ValueError(
+                    raise MshBoundaryError(
                         f"from_msh: physical group {g!r} of {path} is not a curve group (dimension {d}); "
                         f"boundary {name!r} needs curve groups; the file has: {_describe(found)}"
                     )
                 for e in gmsh.model.getEntitiesForPhysicalGroup(1, t):
                     e = int(e)
                     if owner.setdefault(e, name) != name:
-                        raise ValueError(
+                        raise MshBoundaryError(
                             f"from_msh: curve {e} of {path} (group {g!r}) is claimed by both "
                             f"{owner[e]!r} and {name!r}"
                         )
@@ -100,7 +107,7 @@ def from_msh(
                         curves[name].append(e)
         surfaces = [t for _, t in gmsh.model.getEntities(2)]
         if not any(len(tags) for tags in gmsh.model.mesh.getElements(2)[1]):
-            raise ValueError(
+            raise MshFileError(
                 f"from_msh: {path} holds no 2D cells; gmsh only writes the elements of physical "
                 "groups, so add a physical surface (or set Mesh.SaveAll = 1) before writing it"
             )
@@ -116,6 +123,25 @@ def from_msh(
     domain = build_on_root(comm, build)
     _warn_untagged(domain, path)
     return domain
+
+
+def _merge(path: Path) -> None:
+    """Read ``path`` into the current gmsh model; MshFileError if gmsh cannot."""
+    if not path.is_file():
+        raise FileNotFoundError(f"from_msh: no such mesh file: {path}")
+    try:
+        gmsh.merge(str(path))
+    except Exception as exc:
+        raise MshFileError(f"gmsh cannot read {path}: {exc}") from exc
+
+
+def count_cells(path: str | Path) -> int:
+    """Number of 2D cells in a .msh file, read by gmsh in this process (no MPI); the
+    resource guard's count before a run distributes the mesh (``solver.resources``).
+    MshFileError if gmsh cannot read it."""
+    with gmsh_model():
+        _merge(Path(path))
+        return sum(len(tags) for tags in gmsh.model.mesh.getElements(2)[1])
 
 
 def _warn_untagged(domain: DomainMesh, path: Path) -> None:

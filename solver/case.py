@@ -193,6 +193,10 @@ class Flow(_Strict):
                                    "width (chutes only)", "kg/(m s)", ge=0)
 
 
+MAX_CELLS = 500_000
+"""Default ``mesh.max_cells`` (see its description; ``solver.resources`` has the figures)."""
+
+
 class Mesh(_Strict):
     cell_size: Positive = _field(1.0e-3, "bulk cell size", "m")
     wall_cell_size: Positive = _field(2.5e-4, "cell size at walls (and orifice edges)", "m")
@@ -203,6 +207,11 @@ class Mesh(_Strict):
         "band plus a margin, at most W/2)", "m")
     align_to_yield_line: bool = _field(True, "fully developed chutes: put a mesh line where the "
                                        "1D solution yields (the velocity profile's kink)")
+    max_cells: int = _field(
+        MAX_CELLS, "bound on the mesh's cells, estimated from the sizes before meshing (a .msh "
+        "file's are counted); above it the case is invalid. The default needs about 12 GB "
+        "(P2/P1: 4.7 unknowns per cell, 5.3 kB per unknown with MUMPS): half of a 24 GB "
+        "machine, room for a second rank's overhead", ge=1)
 
     @model_validator(mode="after")
     def _sizes(self) -> Mesh:
@@ -423,6 +432,17 @@ class CaseError(Exception):
         self.problems = problems
 
 
+class InvalidInput(ValueError):
+    """A validated case that cannot be run as given (exit 2): an output folder that cannot
+    be created, a .msh file gmsh cannot read, a mesh above ``mesh.max_cells``. Found only
+    when the run starts; ``case_key`` names the key to blame, and the command line puts
+    the case file in front, as for ``CaseError``."""
+
+    def __init__(self, case_key: str, message: str) -> None:
+        super().__init__(message)
+        self.case_key = case_key
+
+
 def _key_path(loc: tuple[Any, ...]) -> str:
     parts: list[str] = []
     for item in loc:
@@ -559,12 +579,30 @@ def physical_checks(case: Case) -> tuple[list[str], list[str]]:
     if geometry.kind == "chute" and geometry.fully_developed and case.gravity[0] != 0:
         errors.append("gravity: a fully developed chute needs gravity along the walls (g_x = 0)")
     if geometry.kind != "msh":
-        smallest = min(getattr(geometry, k) for k in ("width", "length", "height", "orifice_width",
-                                                      "outlet_width") if hasattr(geometry, k))
-        if case.mesh.wall_cell_size > 0.5 * smallest:
-            errors.append(f"mesh.wall_cell_size: {case.mesh.wall_cell_size} m does not resolve the "
-                          f"geometry (smallest dimension {smallest} m)")
-        if case.material.grain_diameter > 0.5 * smallest:
-            warnings.append("material.grain_diameter: grains are not small against the geometry; "
-                            "the continuum model is doubtful")
+        _mesh_checks(case, errors, warnings)
     return errors, warnings
+
+
+def _mesh_checks(case: Case, errors: list[str], warnings: list[str]) -> None:
+    """Mesh sizes against a built-in geometry, and the cells they ask for
+    (``solver.resources``): a size typo must not start an hours-long meshing."""
+    from solver.resources import estimate
+
+    geometry, mesh = case.geometry, case.mesh
+    sizes = [getattr(geometry, k) for k in ("width", "length", "height", "orifice_width",
+                                            "outlet_width") if hasattr(geometry, k)]
+    smallest, largest = min(sizes), max(sizes)
+    if mesh.wall_cell_size > 0.5 * smallest:
+        errors.append(f"mesh.wall_cell_size: {mesh.wall_cell_size} m does not resolve the "
+                      f"geometry (smallest dimension {smallest} m)")
+    elif mesh.cell_size > largest:
+        errors.append(f"mesh.cell_size: {mesh.cell_size} m is larger than the geometry "
+                      f"(largest dimension {largest} m)")
+    else:
+        excess = estimate(case).excess(mesh.max_cells)
+        if excess:
+            errors.append(f"mesh: cell_size {mesh.cell_size:g} m and wall_cell_size "
+                          f"{mesh.wall_cell_size:g} m give {excess}")
+    if case.material.grain_diameter > 0.5 * smallest:
+        warnings.append("material.grain_diameter: grains are not small against the geometry; "
+                        "the continuum model is doubtful")

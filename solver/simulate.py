@@ -32,6 +32,7 @@ from solver.progress import Progress
 from solver.quantities import (check_free_openings, chute_diagnosis, converged_summary,
                                free_opening_pressures)
 from solver.reference import ChuteReference
+from solver.resources import check_resources
 from solver.runs import chute_reference
 from solver.scenes import Scene, build_scene
 from solver.snes import IterationEvent, NewtonOptions
@@ -86,8 +87,10 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     progress = progress or Progress()
     say = progress.on_message or (lambda text: None)
     start = time.perf_counter()
+    resources = check_resources(case, comm)     # issue 13: InvalidInput above mesh.max_cells
     folder = OutputFolder(directory, comm)
     folder.prepare()
+    say(resources.describe(case.mesh.max_cells))    # issue 13
     run = _set_up(case, comm, progress, say)
     try:
         warm: dict[str, Any] = {"used": False}
