@@ -1,27 +1,43 @@
-"""A run's output folder, written so that a killed or failed run never looks complete.
+"""A run's output folder: stage, then swap, so that nothing a user had is lost.
 
-Results are written into ``<dir>/.partial/`` and moved into ``<dir>`` only when the
-run has converged, ``summary.json`` last. Starting a run first removes the previous
-run's results from ``<dir>``; a failed run leaves only a ``summary.json`` whose
-``status`` is ``"failed"`` (with the diagnosis). All file system work is done on
-rank 0; the other ranks wait at barriers.
+A run writes into ``<dir>/.partial/`` (the staging folder); earlier results in ``<dir>``
+stay untouched while it runs. Only a converged run swaps: the earlier results move
+aside into ``<dir>/.previous/``, the staged files move in, ``summary.json`` is written
+last and ``.previous`` is deleted (SIGINT/SIGTERM wait for the swap:
+``solver.interrupts.critical``). A failed
+run keeps the earlier converged results and writes its ``summary.json`` (status
+``"failed"``, with the reason and the diagnosis) and ``newton_log.csv`` into
+``<dir>/failed/``; in a folder without converged results they go into ``<dir>`` itself,
+replacing any stale result files. A run ended by an exception or a signal leaves the
+folder as it was (``discard_unfinished``); a killed process (SIGKILL) leaves its
+staging folder, which the next run removes, and never a summary of its own: a swap cut
+short is undone by the next ``prepare``. All file system work is done on rank 0; its
+outcome is broadcast, so an error is raised on every rank.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
+from solver.case import InvalidInput
+from solver.interrupts import critical
+
 SUMMARY = "summary.json"
 PARTIAL = ".partial"
-RESULT_PATTERNS = ("summary.json", "solution*", "profile_*.csv", "newton_log.csv")
+PREVIOUS = ".previous"
+FAILED = "failed"
+NEWTON_LOG = "newton_log.csv"
+RESULT_PATTERNS = (SUMMARY, "solution*", "profile_*.csv", NEWTON_LOG, "fields.png", FAILED)
 
 
 class NonFiniteResult(ValueError):
@@ -37,52 +53,166 @@ def _barrier(comm: Any) -> None:
         comm.Barrier()
 
 
+def _on_rank0(comm: Any, work: Callable[[], None]) -> None:
+    """Run ``work`` on rank 0 and raise its OSError, InvalidInput or NonFiniteResult on
+    every rank (as the same type), so that no rank waits for one that failed."""
+    error: tuple[type[Exception], tuple[Any, ...]] | None = None
+    if _rank0(comm):
+        try:
+            work()
+        except (InvalidInput, NonFiniteResult, OSError) as err:
+            error = (type(err), (err.case_key, str(err)) if isinstance(err, InvalidInput)
+                     else (str(err),))
+    if comm is not None:
+        error = comm.bcast(error, root=0)
+    if error is not None:
+        kind, args = error
+        raise kind(*args)
+
+
+def _remove(path: Path) -> None:
+    shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+
+
+def _blocking_file(directory: Path) -> Path | None:
+    """The nearest ancestor of ``directory`` that exists but is not a folder."""
+    for parent in (directory, *directory.parents):
+        if parent.exists():
+            return None if parent.is_dir() else parent
+    return None
+
+
 class OutputFolder:
-    """Stages a run's files and publishes them atomically on success."""
+    """A run's folder: results staged, swapped in on success, failures written beside."""
+
+    _unfinished: ClassVar[list[OutputFolder]] = []
 
     def __init__(self, directory: str | Path, comm: Any = None) -> None:
         self.directory = Path(directory)
         self.staging = self.directory / PARTIAL
+        self.previous = self.directory / PREVIOUS
         self.comm = comm
 
     def prepare(self) -> None:
-        """Remove the previous run's results and create an empty staging folder."""
-        if _rank0(self.comm):
+        """Create the folder and an empty staging folder; earlier results stay.
+        InvalidInput (key ``output.dir``, on every rank) if the folder cannot be made."""
+        _on_rank0(self.comm, self._create)
+        OutputFolder._unfinished.append(self)
+
+    def _create(self) -> None:
+        try:
             self.directory.mkdir(parents=True, exist_ok=True)
-            for pattern in RESULT_PATTERNS:
-                for old in self.directory.glob(pattern):
-                    shutil.rmtree(old) if old.is_dir() else old.unlink()
+            self._recover()
             shutil.rmtree(self.staging, ignore_errors=True)
             self.staging.mkdir()
-        _barrier(self.comm)
+        except OSError as err:
+            blocking = _blocking_file(self.directory)
+            why = f"{blocking} is a file" if blocking else (err.strerror or str(err))
+            raise InvalidInput("output.dir", f"cannot create the output folder "
+                                             f"{self.directory}: {why}") from None
 
     def path(self, name: str) -> Path:
         """Where a result file is staged."""
         return self.staging / name
 
+    def holds_converged_results(self) -> bool:
+        """``<dir>/summary.json`` exists and says converged."""
+        try:
+            return json.loads((self.directory / SUMMARY).read_text()).get("status") == "converged"
+        except (OSError, ValueError, AttributeError):
+            return False
+
+    def failure_summary(self) -> Path:
+        """Where a failed run's summary goes: beside converged results, or in their place."""
+        where = self.directory / FAILED if self.holds_converged_results() else self.directory
+        return where / SUMMARY
+
     def publish(self, summary: dict[str, Any]) -> Path:
-        """Move the staged files into place, then write summary.json."""
+        """Swap the staged files in for the earlier results, summary.json last. A summary
+        holding NaN or Inf is written as failed instead (NonFiniteResult on every rank)."""
         _barrier(self.comm)
-        if _rank0(self.comm):
-            text = summary_text(summary)
+        try:
+            _on_rank0(self.comm, lambda: self._swap(summary_text(summary)))
+        except NonFiniteResult as err:
+            self.fail({**summary, "status": "failed", "reason": str(err)})
+            raise
+        self._finished()
+        return self.directory / SUMMARY
+
+    def _swap(self, text: str) -> None:
+        with critical():
+            shutil.rmtree(self.previous, ignore_errors=True)
+            self.previous.mkdir()
+            old = self.directory / SUMMARY
+            if old.exists():           # first: no summary describes a half-swapped folder
+                os.replace(old, self.previous / SUMMARY)
+            for item in self._results():
+                os.replace(item, self.previous / item.name)
             for item in sorted(self.staging.iterdir()):
                 os.replace(item, self.directory / item.name)
             self.staging.rmdir()
             write_atomic(self.directory / SUMMARY, text)
-        _barrier(self.comm)
-        return self.directory / SUMMARY
+            shutil.rmtree(self.previous)
+
+    def _results(self) -> list[Path]:
+        """Result files and folders in ``<dir>`` (RESULT_PATTERNS)."""
+        return sorted({p for pattern in RESULT_PATTERNS for p in self.directory.glob(pattern)})
+
+    def _recover(self) -> None:
+        """Undo a swap cut short (SIGKILL): without a new summary the moved-aside results
+        come back; with one, they are the old ones and go."""
+        if not self.previous.is_dir():
+            return
+        if not (self.directory / SUMMARY).exists():
+            for item in self.previous.iterdir():
+                target = self.directory / item.name
+                if target.exists():
+                    _remove(target)
+                os.replace(item, target)
+        shutil.rmtree(self.previous)
 
     def fail(self, summary: dict[str, Any]) -> Path:
-        """Discard staged results; keep only the failed summary (and the Newton log)."""
+        """Discard the staged results; write the failed summary and the Newton log beside
+        the earlier converged results (``<dir>/failed/``), or in ``<dir>`` without them."""
         _barrier(self.comm)
-        if _rank0(self.comm):
-            log = self.staging / "newton_log.csv"
+        _on_rank0(self.comm, lambda: self._write_failure(summary_text(summary, allow_nan=True)))
+        self._finished()
+        return self.failure_summary()
+
+    def _write_failure(self, text: str) -> None:
+        target = self.failure_summary().parent
+        with critical():
+            if target == self.directory:
+                for item in self._results():
+                    _remove(item)
+            else:
+                shutil.rmtree(target, ignore_errors=True)
+                target.mkdir()
+            log = self.path(NEWTON_LOG)
             if log.exists():
-                os.replace(log, self.directory / log.name)
+                os.replace(log, target / NEWTON_LOG)
             shutil.rmtree(self.staging, ignore_errors=True)
-            write_atomic(self.directory / SUMMARY, summary_text(summary, allow_nan=True))
-        _barrier(self.comm)
-        return self.directory / SUMMARY
+            write_atomic(target / SUMMARY, text)
+
+    def discard(self) -> None:
+        """Remove the staging folder and undo a swap cut short (this process only, no
+        communication): the end of a run stopped by an exception or a signal."""
+        shutil.rmtree(self.staging, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            self._recover()
+        self._finished()
+
+    def _finished(self) -> None:
+        if self in OutputFolder._unfinished:
+            OutputFolder._unfinished.remove(self)
+
+    @classmethod
+    def discard_unfinished(cls) -> list[OutputFolder]:
+        """``discard`` every folder of this process whose run has not ended; returns them."""
+        folders = list(cls._unfinished)
+        for folder in folders:
+            folder.discard()
+        return folders
 
 
 def write_atomic(path: Path, text: str) -> None:
