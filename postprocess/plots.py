@@ -1,9 +1,10 @@
-"""PNG figures: cross-chute profiles, band width against a parameter, 2D fields.
+"""PNG figures: cross-chute profiles, band width against a parameter, a silo's speed.
 
 Figures are drawn with matplotlib's object API (``Figure`` + Agg), which leaves the
 user's pyplot backend alone. 2D fields are rendered off-screen by pyvista when this
 machine can (``offscreen_window``), else by matplotlib ``tripcolor`` of the same
-cells (P2 cells subdivided into linear triangles).
+cells (P2 cells subdivided into linear triangles); the pictures of a run's fields
+(fields.png, the report's field figures) are ``postprocess.pictures``.
 """
 
 from __future__ import annotations
@@ -26,13 +27,6 @@ from postprocess.bands import LinearFit, linear_fit
 from postprocess.profiles import Profile, read_solution, scaled_velocity
 from solver.reference import ChuteReference, QuasistaticChute
 from solver.rheology import Rheology
-
-FIELD_LABELS = {"velocity_magnitude": "speed [m/s]", "solid_fraction": "solid fraction phi",
-                "inertial_number": "inertial number I", "pressure": "pressure [Pa]",
-                "shear_rate": "shear rate [1/s]", "viscosity": "viscosity [Pa s]",
-                "friction": "friction G", "barker_gray": "Barker-Gray C (ill-posed >= 0)",
-                "ill_posed": "ill-posed (1) / well-posed or jammed (0)"}
-
 
 @dataclass(frozen=True)
 class ProfileCurve:
@@ -147,6 +141,14 @@ print(type(plotter.render_window).__name__)
 """
 
 
+def render_window_candidates() -> list[str | None]:
+    """VTK render windows to try off-screen, in order (None: VTK's default): without a
+    display EGL, then OSMesa, then the default; with one (or with
+    VTK_DEFAULT_OPENGL_WINDOW set), the default only."""
+    preset = os.environ.get("DISPLAY") or os.environ.get("VTK_DEFAULT_OPENGL_WINDOW")
+    return [None] if preset else ["vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow", None]
+
+
 @functools.cache
 def offscreen_window() -> str | None:
     """The VTK render window class that renders off-screen on this machine, or None.
@@ -155,9 +157,7 @@ def offscreen_window() -> str | None:
     rather than raise): without a display, EGL then OSMesa then VTK's default; with
     one (or with VTK_DEFAULT_OPENGL_WINDOW set), VTK's default.
     """
-    preset = os.environ.get("DISPLAY") or os.environ.get("VTK_DEFAULT_OPENGL_WINDOW")
-    candidates = [None] if preset else ["vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow", None]
-    for window in candidates:
+    for window in render_window_candidates():
         env = dict(os.environ, **({"VTK_DEFAULT_OPENGL_WINDOW": window} if window else {}))
         with tempfile.TemporaryDirectory() as tmp:
             png = Path(tmp) / "probe.png"
@@ -169,80 +169,6 @@ def offscreen_window() -> str | None:
             if result.returncode == 0 and png.is_file() and png.stat().st_size > 0:
                 return result.stdout.split()[-1]
     return None
-
-
-def _field(grid: Any, name: str) -> np.ndarray:
-    if name == "velocity_magnitude":
-        return np.linalg.norm(np.asarray(grid.point_data["velocity"]), axis=1)
-    return np.asarray(grid.point_data[name])
-
-
-def plot_fields(source: str | Path | Any, path: str | Path,
-                fields: Sequence[str] = ("velocity_magnitude", "solid_fraction", "inertial_number"),
-                engine: Literal["auto", "pyvista", "matplotlib"] = "auto",
-                log_scale: Sequence[str] = ()) -> Path:
-    """Pictures of point fields of a solution.pvd side by side (``velocity_magnitude`` = |u|);
-    the fields named in ``log_scale`` (positive ones) on a logarithmic colour scale.
-
-    ``engine="auto"`` renders with pyvista off-screen if ``offscreen_window()`` finds a
-    working render window, else with matplotlib.
-    """
-    grid = read_solution(source) if isinstance(source, (str, Path)) else source
-    grid = grid.copy()
-    for name in fields:
-        grid.point_data[name] = _field(grid, name)
-    if engine == "auto":
-        engine = "pyvista" if offscreen_window() else "matplotlib"
-    if engine == "pyvista":
-        return _plot_fields_pyvista(grid, fields, Path(path), log_scale)
-    return _plot_fields_matplotlib(grid, fields, Path(path), log_scale)
-
-
-def _plot_fields_pyvista(grid: Any, fields: Sequence[str], path: Path,
-                         log_scale: Sequence[str]) -> Path:
-    import pyvista as pv
-
-    window = offscreen_window()
-    if window is None:
-        raise RuntimeError("pyvista cannot render off-screen on this machine")
-    os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = window
-    height = int(500 * np.clip(_aspect(grid), 0.5, 2.5)) + 150
-    plotter = pv.Plotter(off_screen=True, shape=(1, len(fields)),
-                         window_size=(500 * len(fields), height), border=False)
-    for column, name in enumerate(fields):
-        plotter.subplot(0, column)
-        plotter.add_mesh(grid, scalars=name, copy_mesh=True, cmap="viridis", lighting=False,
-                         log_scale=name in log_scale,
-                         scalar_bar_args={"title": FIELD_LABELS.get(name, name),
-                                          "n_labels": 4, "fmt": "%.3g",
-                                          "title_font_size": 16, "label_font_size": 12})
-        plotter.view_xy()
-        plotter.camera.tight(padding=0.02, adjust_render_window=False)
-        plotter.camera.zoom(0.8)     # room for the scalar bar below
-    path.parent.mkdir(parents=True, exist_ok=True)
-    plotter.screenshot(str(path))
-    plotter.close()
-    return path
-
-
-def _plot_fields_matplotlib(grid: Any, fields: Sequence[str], path: Path,
-                             log_scale: Sequence[str]) -> Path:
-    from matplotlib.colors import LogNorm
-
-    surface = grid.extract_surface(nonlinear_subdivision=2, algorithm="dataset_surface")
-    surface = surface.triangulate()
-    triangulation = Triangulation(surface.points[:, 0], surface.points[:, 1],
-                                  surface.regular_faces)
-    height = 4 * float(np.clip(_aspect(grid), 0.3, 2.5)) + 1.5
-    figure = Figure(figsize=(4 * len(fields), height), layout="constrained")
-    for axes, name in zip(np.atleast_1d(figure.subplots(1, len(fields))), fields):
-        image = axes.tripcolor(triangulation, np.asarray(surface.point_data[name]),
-                               shading="gouraud", cmap="viridis",
-                               norm=LogNorm() if name in log_scale else None)
-        figure.colorbar(image, ax=axes, orientation="horizontal",
-                        label=FIELD_LABELS.get(name, name))
-        axes.set(aspect="equal", xlabel="x [m]", ylabel="y [m]")
-    return _save(figure, path)
 
 
 def _aspect(grid: Any) -> float:

@@ -17,7 +17,7 @@ DESIGN.md §4) and the paper's quasistatic closed form (eqs. phiprof, velprof):
   the band narrows with Mdot), band width against Mdot across the threshold;
 * well-posedness: each run's ``ill_posed_fraction`` (Barker-Gray, solver.wellposedness)
   beside the 1D solution's, and pictures of the 2D fields of a chute and of the silo
-  (cases/silo_flat.yaml), off-screen by pyvista (postprocess.plots.plot_fields).
+  (cases/silo_flat.yaml) as fields.png is drawn (postprocess.pictures).
 
 Band widths (postprocess.bands), measured from the wall: the velocity band (u~ rises
 from 0 to 0.99), the main one (robust: the velocity is continuous, P2), and the
@@ -45,7 +45,8 @@ import numpy as np
 
 from postprocess.bands import (LinearFit, ReferenceBands, linear_fit, reference_bands,
                                solid_fraction_band, velocity_band)
-from postprocess.plots import (BandCurve, ProfileCurve, plot_band_widths, plot_fields,
+from postprocess.pictures import PANELS, draw_fields
+from postprocess.plots import (BandCurve, ProfileCurve, plot_band_widths,
                                plot_profiles, profile_curve, reference_curve)
 from postprocess.profiles import Profile, load_run, scaled_velocity
 from solver.case import Case, load_case
@@ -58,7 +59,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CHUTE_CASE = ROOT / "cases" / "chute_fully_developed.yaml"
 SILO_CASE = ROOT / "cases" / "silo_flat.yaml"
 PROFILE = "across"
-FIELDS = ("velocity_magnitude", "solid_fraction", "inertial_number", "ill_posed")
+FIELDS = (*(panel for panel in PANELS if panel[0] != "pressure"),
+          ("ill_posed", "ill-posed (1) / well-posed or jammed (0)"))
+"""The field figures' panels: fields.png's without the pressure, with the ill-posed region."""
 
 
 @dataclass(frozen=True)
@@ -165,7 +168,7 @@ def chute_case(base: Case, width_d: float, angle_deg: float, mass_flow_rate: flo
     for key in ("cell_size", "wall_cell_size"):
         if getattr(settings, key) is not None:
             data["mesh"][key] = getattr(settings, key)
-    data["output"] = {"vtk": True, "profiles": [
+    data["output"] = {"vtk": True, "pictures": False, "profiles": [    # the report draws its own
         {"name": PROFILE, "start": [0.0, 0.5 * length], "end": [0.5 * width, 0.5 * length],
          "points": settings.profile_points}]}
     return Case.model_validate(data)
@@ -472,8 +475,8 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
 
     # 2D fields and well-posedness
     chute_run = series.run("flow_slip", [(*chute, s.flow_factor)])[0]
-    figures["chute_fields"] = plot_fields(chute_run.directory, out / "chute_fields.png", FIELDS,
-                                          log_scale=("inertial_number",)).name
+    draw_fields(chute_run.directory, out / "chute_fields.png", mirror=True, panels=FIELDS)
+    figures["chute_fields"] = "chute_fields.png"
     if s.silo:
         silo = load_case(SILO_CASE)
         silo_run = report_runs.run("silo", [({"case": silo.name}, silo)])[0]
@@ -481,8 +484,8 @@ def make_report(out: str | Path, settings: Settings = FULL, runs: str | Path | N
         results["silo"] = {k: summary[k] for k in ("mass_flow_rate", "dofs", "wall_time_s",
                                                    "ill_posed_fraction")}
         results["silo"].update(ill_posed_split(silo_run, rheology))
-        figures["silo_fields"] = plot_fields(silo_run, out / "silo_fields.png",
-                                             FIELDS, log_scale=("inertial_number",)).name
+        draw_fields(silo_run, out / "silo_fields.png", mirror=True, panels=FIELDS)
+        figures["silo_fields"] = "silo_fields.png"
     results["well_posed_inertial_numbers"] = well_posed_intervals(rheology)
     results["figures"] = figures
     results["reused_runs"] = len(report_runs.reused)

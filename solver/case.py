@@ -357,6 +357,9 @@ class Profile(_Strict):
 class Output(_Strict):
     dir: Path | None = _field(None, "output folder (default results/<name>); `--out` overrides")
     vtk: bool = _field(True, "write solution.pvd")
+    pictures: bool = _field(True, "write fields.png beside solution.pvd (needs vtk): speed, "
+                            "pressure, solid fraction and inertial number; `granflow plot "
+                            "RUN_DIR` redraws it")
     profiles: list[Profile] = _field([], "lines along which profile_<name>.csv is sampled")
 
     @field_validator("profiles")

@@ -21,6 +21,7 @@ import solver.environment  # noqa: F401  (MPI before dolfinx)
 import numpy as np
 from mpi4py import MPI
 
+from postprocess.pictures import draw_staged
 from solver.case import Case
 from solver.fields import interpolate, output_spaces, sample, write_vtk
 from solver.forms import FormOptions, GranularForms, build_problem
@@ -116,6 +117,8 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
                **converged_summary(case, run.forms, run.scene,
                                    run.chute if run.fully_developed_chute else None)}
     _write_results(case, fields, folder, comm)
+    if case.output.vtk and case.output.pictures:    # issue 13: fields.png beside solution.pvd
+        say(draw_staged(folder.path("solution.pvd"), case.geometry.symmetry, comm))
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")
     folder.publish(summary if comm.rank == 0 else {})

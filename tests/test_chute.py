@@ -39,6 +39,7 @@ def chute_case(width: float, angle: float, flow_factor: float, name: str) -> Cas
     data["geometry"]["width"] = width
     data["walls"]["friction_angle_deg"] = angle
     data["flow"]["mass_flow_rate"] = flow_factor * threshold
+    data["output"]["pictures"] = False        # fields.png: tests/test_pictures.py
     data["output"]["profiles"] = [
         {"name": "mid", "start": [0.0, 0.01], "end": [b, 0.01], "points": 401},
         {"name": "low", "start": [0.0, 0.004], "end": [b, 0.004], "points": 401},
@@ -120,6 +121,7 @@ def test_mass_balance_and_no_penetration(runs, name):
 def test_vtk_carries_every_field_with_solver_values(runs):
     """solution.pvd read back by pyvista equals what the solver sampled into the CSV."""
     case, _, out = runs["W50d_25deg_slip"]
+    assert not (out / "fields.png").exists()           # output.pictures: false
     b = 0.5 * case.geometry.width
     from_vtk = sample_line(out, (0.0, 0.01), (b, 0.01), 401)
     from_solver = read_profile(out / "profile_mid.csv")

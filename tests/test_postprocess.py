@@ -19,7 +19,7 @@ from conftest import jop
 from postprocess.bands import (linear_fit, reference_bands, solid_fraction_band,
                                velocity_band)
 from postprocess.flux import line_normal, profile_flux, solution_flux
-from postprocess.plots import (offscreen_window, plot_band_fit, plot_fields, plot_profiles,
+from postprocess.plots import (plot_band_fit, plot_profiles,
                                profile_curve, reference_curve)
 from postprocess.profiles import load_run, read_solution, sample_line, scaled_velocity
 from solver.case import load_case
@@ -311,8 +311,3 @@ def test_profile_and_fit_figures(tmp_path):
     assert_png(tmp_path / "fit.png")
 
 
-@pytest.mark.parametrize("engine", ["matplotlib", "pyvista"])
-def test_field_pictures(solution, tmp_path, engine):
-    if engine == "pyvista" and offscreen_window() is None:
-        pytest.skip("no off-screen OpenGL on this machine")
-    assert_png(plot_fields(solution, tmp_path / f"fields_{engine}.png", engine=engine))

@@ -116,7 +116,7 @@ def stress_case(name: str, s: Stress) -> Case:
     data["flow"]["mass_flow_rate"] = s.flow * threshold
     data["solver"] = {"time_limit_s": TIME_LIMIT_S, **s.extra,
                       "regularization": {"shear_rate_eps": s.eps, "slip_eps": max(s.eps, 1e-5)}}
-    data["output"] = {"vtk": True, "profiles": [
+    data["output"] = {"vtk": True, "pictures": False, "profiles": [
         {"name": "mid", "start": [0.0 if s.symmetry else -b, LENGTH / 2],
          "end": [b, LENGTH / 2], "points": 401}]}
     return Case.model_validate(data)
