@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+import threading
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -34,13 +36,13 @@ MESH_OPTIONS: dict[str, float] = {
 def gmsh_model(name: str = "granflow") -> Iterator[None]:
     """A fresh current gmsh model with granflow's options; leaves gmsh as found.
 
-    If gmsh was not initialized it is initialized (without config files and without
-    touching SIGINT) and finalized on exit. Otherwise the caller's current model and
+    If gmsh was not initialized it is initialized (without config files, without
+    touching SIGINT, and keeping Python's SIGTERM handler) and finalized on exit. Otherwise the caller's current model and
     the options in ``MESH_OPTIONS`` are restored.
     """
     was_initialized = gmsh.isInitialized()
     if not was_initialized:
-        gmsh.initialize(readConfigFiles=False, interruptible=False)
+        _initialize()
         saved, previous = {}, None
     else:
         saved = {k: gmsh.option.getNumber(k) for k in MESH_OPTIONS}
@@ -61,6 +63,16 @@ def gmsh_model(name: str = "granflow") -> Iterator[None]:
                 gmsh.model.setCurrent(previous)
         else:
             gmsh.finalize()
+
+
+def _initialize() -> None:
+    """gmsh.initialize, keeping Python's SIGTERM handler: gmsh resets SIGTERM to its
+    default action, which would kill a run instead of letting it end cleanly
+    (``solver.faults``)."""
+    handler = signal.getsignal(signal.SIGTERM)
+    gmsh.initialize(readConfigFiles=False, interruptible=False)
+    if handler is not None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
 
 
 def build_on_root(

@@ -1,9 +1,10 @@
 """fields.png shows the fields: not blank, each colour bar's range the data's, a half domain
-mirrored. On the synthetic P2 solution of
+mirrored; `granflow plot RUN_DIR` redraws it. On the synthetic P2 solution of
 tests/test_postprocess.py (known quadratic fields over the full chute, no solve)."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from postprocess.pictures import (PANELS, SHOWN_DECADES, Scale, display_surface,
                                   scale_of)
 from postprocess.plots import offscreen_window
 from postprocess.profiles import read_solution
+from test_case_files import granflow
 from test_postprocess import write_solution
 
 VIRIDIS = cKDTree(colormaps["viridis"](np.linspace(0, 1, 256))[:, :3])
@@ -84,3 +86,14 @@ def test_half_domain_is_mirrored(solution: Path):
     assert x0 == pytest.approx(-25.0) and x1 == pytest.approx(25.0)     # mm
     speed, x = np.asarray(whole.point_data["speed"]), whole.points[:, 0]
     assert np.sort(speed[x < -1e-9]) == pytest.approx(np.sort(speed[x > 1e-9]))
+
+
+def test_plot_command_redraws(solution: Path, tmp_path: Path):
+    run = solution.parent
+    (run / "summary.json").write_text(json.dumps(
+        {"status": "converged", "parameters": {"geometry": {"symmetry": False}}}))
+    result = granflow("plot", str(run))
+    assert result.returncode == 0, result.stderr
+    assert imread(run / "fields.png").shape[0] > 300
+    missing = granflow("plot", str(tmp_path))
+    assert missing.returncode == 2 and "solution.pvd not found" in missing.stderr
