@@ -294,12 +294,27 @@ def exact_chute(rheology: Rheology, *, grain_diameter: float, grain_density: flo
         return 2 * grain_density * _reference(*args, tan_delta, mass_flow_rate, G_w,
                                               "stuck").sheared_mass_flux - mass_flow_rate
 
-    G_j = rheology.G_jammed
     if excess(limit) < 0:
         raise RheologyError(f"no-slip chute cannot carry {mass_flow_rate} kg/(m s): "
                             f"the wall friction would exceed G = {limit:.6g}")
-    G_w = brentq(excess, G_j * (1 + 1e-14) + 1e-300, limit, xtol=1e-15, rtol=1e-15, maxiter=200)
+    lowest = thinnest_band_friction(rheology)
+    if excess(lowest) >= 0:          # a flow rate below that of the thinnest band resolved
+        return _reference(*args, tan_delta, mass_flow_rate, lowest, "stuck")
+    G_w = brentq(excess, lowest, limit, xtol=1e-15, rtol=1e-15, maxiter=200)
     return _reference(*args, tan_delta, mass_flow_rate, G_w, "stuck")
+
+
+def thinnest_band_friction(rheology: Rheology) -> float:
+    """The smallest wall friction of a stuck chute's root search: G where phit = 1e-8.
+
+    Closer to G_jammed, G(phi) is round-off (phi within ulps of phi_max: G - G_jammed is
+    noise of ~1e-14), and the sheared layer's Chebyshev series over (G_jammed, G_w) turn
+    into that noise: with mu_s = 1.7e-8 (found by studies/fuzz_cases.py) their evaluation
+    overflowed. At phit = 1e-8 the band is resolved (G - G_jammed = 9.4e-9 for the Jop
+    parameters) and carries next to nothing: 1.4e-13 kg/(m s) on the default chute, whose
+    threshold flow rate is 10.5."""
+    phi = rheology.phi_max - 1e-8 * (rheology.phi_max - rheology.phi_min)
+    return float(rheology.G(np.float64(phi)))
 
 
 def largest_friction(rheology: Rheology) -> float:
