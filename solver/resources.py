@@ -106,23 +106,38 @@ class Ramp:
         """Integral of 1/h^2 - 1/cell^2 from 0 to ``depth`` (per unit length of a curve)."""
         depth = min(depth, self.length)
         plateau = min(depth, self.plateau)
-        total = plateau / self.size**2
+        total = plateau / self.size / self.size
         if depth > self.plateau:
             total += (1 / self.size - 1 / self.size_at(depth)) / self.slope
-        return total - depth / self.cell**2
+        return total - depth / self.cell / self.cell
 
     def excess_around(self, angle: float) -> float:
         """Integral of (1/h^2 - 1/cell^2) over a sector of ``angle`` round a point."""
         w, p, g, end = self.size, self.plateau, self.slope, self.length
         ramp = ((p - w / g) * (1 / w - 1 / self.cell) + math.log(self.cell / w) / g) / g
-        return angle * (p**2 / (2 * w**2) + ramp - end**2 / (2 * self.cell**2))
+        return angle * (_half_square(p / w) + ramp - _half_square(end / self.cell))
+
+
+def _half_square(x: float) -> float:
+    """x^2 / 2, inf rather than OverflowError (sizes of 1e-300 m are valid input)."""
+    return 0.5 * x * x
+
+
+def _ceil(x: float) -> float:
+    """math.ceil, keeping inf (which math.ceil refuses)."""
+    return float(math.ceil(x)) if math.isfinite(x) else x
+
+
+def _round(x: float) -> float:
+    """round, keeping inf."""
+    return float(round(x)) if math.isfinite(x) else x
 
 
 def _bulk_cells(area: float, cell: float, curves: list[tuple[float, float, Ramp]],
                 points: list[tuple[float, Ramp]]) -> float:
     """gmsh triangles of a domain: ``curves`` as (length, depth, ramp), ``points`` as
     (interior angle, ramp); see the module docstring."""
-    integral = area / cell**2
+    integral = area / cell / cell
     integral += sum(length * ramp.excess_across(depth) for length, depth, ramp in curves)
     integral += sum(ramp.excess_around(angle) for angle, ramp in points)
     return GMSH_CELLS_PER_AREA * integral
@@ -146,10 +161,10 @@ def _chute_cells(case: Case) -> float:
     if not m.structured:
         ramp = Ramp(w, c, fine, GRADING)
         return _bulk_cells(b * g.length, c, [(g.length, b, ramp)], [])
-    plateau = math.ceil(fine / w - 1e-9) * w
+    plateau = _ceil(fine / w - 1e-9) * w
     slope = min(math.log(STRUCTURED_MAX_GROWTH), (c - w) / fine) if c > w else 1.0
-    columns = math.ceil(Ramp(w, c, plateau, slope).cells_across(b) - 1e-9)
-    return 2.0 * columns * max(1, round(g.length / c))
+    columns = _ceil(Ramp(w, c, plateau, slope).cells_across(b) - 1e-9)
+    return 2.0 * columns * max(1.0, _round(g.length / c))
 
 
 def _silo_cells(case: Case) -> float:
