@@ -24,9 +24,9 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -170,7 +170,8 @@ def _layout(bounds: Any, count: int) -> tuple[Figure, list[tuple[Any, Any]]]:
     x0, x1, y0, y1 = bounds[:4]
     aspect = float(np.clip((y1 - y0) / (x1 - x0), 0.1, 10.0))
     tall = aspect >= 1.0
-    image_w, image_h = (IMAGE_SIZE / aspect, IMAGE_SIZE) if tall else (IMAGE_SIZE, IMAGE_SIZE * aspect)
+    image_w, image_h = ((IMAGE_SIZE / aspect, IMAGE_SIZE) if tall else
+                        (IMAGE_SIZE, IMAGE_SIZE * aspect))
     bar_room = BAR_GAP + BAR + BAR_LABEL_ROOM[tall]
     cell_w = AXIS_ROOM + 0.2 + image_w + (bar_room if tall else 0.3)
     cell_h = AXIS_ROOM + image_h + 0.25 + (0.0 if tall else bar_room)

@@ -203,6 +203,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Parse the arguments, run the command on every rank, return the agreed exit code."""
     import solver.environment  # noqa: F401  (MPI before dolfinx)
+
     from mpi4py import MPI
 
     args = parser().parse_args(argv)

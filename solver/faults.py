@@ -19,6 +19,7 @@ without a bound: the others either agree or abort.
 
 from __future__ import annotations
 
+import signal
 import time
 import traceback
 from collections.abc import Callable, Mapping
@@ -46,8 +47,6 @@ class Outcome:
 
 def interrupted(signum: int, folders: list[Any], finished: bool = False) -> Outcome:
     """Exit 128 + signum, saying what the run leaves."""
-    import signal
-
     name = signal.Signals(signum).name
     if finished:
         return Outcome(128 + signum, f"interrupted by {name} after the run had finished: its "

@@ -12,13 +12,19 @@ import pytest
 from matplotlib import colormaps
 from matplotlib.image import imread
 from scipy.spatial import cKDTree
-
-from postprocess.pictures import (PANELS, SHOWN_DECADES, Scale, display_surface, draw_fields,
-                                  scale_of)
-from postprocess.plots import offscreen_window
-from postprocess.profiles import read_solution
 from test_case_files import granflow
 from test_postprocess import write_solution
+
+from postprocess.pictures import (
+    PANELS,
+    SHOWN_DECADES,
+    Scale,
+    display_surface,
+    draw_fields,
+    scale_of,
+)
+from postprocess.plots import offscreen_window
+from postprocess.profiles import read_solution
 
 VIRIDIS = cKDTree(colormaps["viridis"](np.linspace(0, 1, 256))[:, :3])
 
