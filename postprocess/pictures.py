@@ -2,11 +2,11 @@
 
 Four panels, speed |u|, pressure, solid fraction and inertial number, each with its own
 colour bar (unit in the label, under or beside the bar, never on it), axes in mm, and a
-half domain mirrored about x = 0 to show the whole. A positive field whose values span
-more than ``LOG_DECADES`` decades (a silo's speed from the dead zones to the orifice, the
-inertial number of a creeping plug) gets a logarithmic scale over at most
-``SHOWN_DECADES`` decades below its maximum; else the scale is linear from the field's
-minimum to its maximum.
+half domain mirrored about x = 0 to show the whole. Speed and inertial number, where their
+positive values span more than ``LOG_DECADES`` decades (a silo's speed from the dead zones
+to the orifice, the inertial number of a creeping plug), get a logarithmic scale over at
+most ``SHOWN_DECADES`` decades below the maximum; every other scale is linear from the
+field's minimum to its maximum.
 
 The fields are rendered by pyvista off-screen (P2 cells subdivided, colours interpolated
 before mapping), one image per panel fitted exactly to the domain's bounds, and laid out
@@ -47,11 +47,11 @@ PANELS = (("speed", "speed |u| [m/s]"), ("pressure", "pressure p [Pa]"),
 LOG_FIELDS = ("speed", "inertial_number")
 """Fields that may get a log scale: non-negative by nature (a pressure may be negative
 where the floor holds the material, a log scale would hide that)."""
-CHILD_TIMEOUT_S = 120.0
+CHILD_TIMEOUT_S = 60.0
 """Bound on one drawing attempt of a run's picture."""
 PANEL_PIXELS = 700
-DPI = 120
 """Rendered pixels along the longer side of a panel's domain."""
+DPI = 120
 
 
 @dataclass(frozen=True)
@@ -297,12 +297,15 @@ def _draw_in_child(solution: Path, out: Path, mirror: bool) -> str | None:
     """Run ``main`` in child processes until one draws the picture; None, or the last
     child's last line of stderr."""
     from postprocess.plots import render_window_candidates
+    from solver.interrupts import received
 
     command = [sys.executable, "-m", "postprocess.pictures", str(solution), str(out),
                "--mirror" if mirror else "--no-mirror"]
     attempts = [("pyvista", window) for window in render_window_candidates()]
     error = None
     for engine, window in attempts + [("matplotlib", None)]:
+        if received():                  # the run is being stopped: no more attempts
+            return "the run was interrupted"
         env = dict(os.environ, **({"VTK_DEFAULT_OPENGL_WINDOW": window} if window else {}))
         try:
             result = subprocess.run([*command, engine], env=env, capture_output=True,

@@ -103,3 +103,17 @@ def test_plot_command_redraws(solution: Path, tmp_path: Path):
     assert imread(run / "fields.png").shape[0] > 300
     missing = granflow("plot", str(tmp_path))
     assert missing.returncode == 2 and "solution.pvd not found" in missing.stderr
+
+
+def test_a_run_without_picture_says_why(tmp_path: Path, monkeypatch):
+    """When no child draws it (here: no solution.pvd, matplotlib only), the run keeps its
+    results and reports one warning line."""
+    from mpi4py import MPI
+
+    import postprocess.plots
+    from postprocess.pictures import draw_staged
+
+    monkeypatch.setattr(postprocess.plots, "render_window_candidates", lambda: [])
+    line = draw_staged(tmp_path / "solution.pvd", False, MPI.COMM_WORLD)
+    assert line.startswith("warning fields.png not written: ") and "\n" not in line
+    assert not (tmp_path / "fields.png").exists()
