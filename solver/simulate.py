@@ -22,6 +22,7 @@ import solver.environment  # noqa: F401  (MPI before dolfinx)
 import numpy as np
 from mpi4py import MPI
 
+from postprocess.pictures import draw_staged
 from solver.case import Case
 from solver.fields import interpolate, output_spaces, sample, write_vtk
 from solver.forms import FormOptions, GranularForms, build_problem
@@ -33,6 +34,7 @@ from solver.progress import Progress
 from solver.quantities import (RegularizationError, check_free_openings, chute_diagnosis,
                                converged_summary, free_opening_pressures, mass_flows)
 from solver.reference import ChuteReference
+from solver.resources import check_resources
 from solver.runs import chute_reference
 from solver.scenes import Scene, build_scene, outlet_pressure_floor
 from solver.snes import IterationEvent, NewtonOptions
@@ -108,8 +110,10 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     progress = progress or Progress()
     say = progress.on_message or (lambda text: None)
     start = time.perf_counter()
+    resources = check_resources(case, comm)     # issue 13: InvalidInput above mesh.max_cells
     folder = OutputFolder(directory, comm)
     folder.prepare()
+    say(resources.describe(case.mesh.max_cells))    # issue 13
     run = _set_up(case, comm, progress, say)
     try:
         warm: dict[str, Any] = {"used": False}
@@ -136,6 +140,8 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
                                    run.chute if run.fully_developed_chute else None)}
     summary.update(_error_estimate(run, summary["mass_flow_rate"], one_solve, comm, say))
     _write_results(case, fields, folder, comm)
+    if case.output.vtk and case.output.pictures:    # issue 13: fields.png beside solution.pvd
+        say(draw_staged(folder.path("solution.pvd"), case.geometry.symmetry, comm))
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")
     folder.publish(summary if comm.rank == 0 else {})
