@@ -14,10 +14,9 @@ import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from mpi4py import MPI
-
 import gmsh
 import numpy as np
+from mpi4py import MPI
 
 from . import grading, sizing
 from .domain import BOUNDARY_IDS, DOMAIN_ID, DomainMesh

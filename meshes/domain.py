@@ -5,11 +5,10 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from mpi4py import MPI
-
 import dolfinx
 import numpy as np
 import ufl
+from mpi4py import MPI
 
 # One fixed facet-tag value per granflow boundary name, used by every builder and by
 # from_msh, so a name means the same tag value in every mesh and on every rank.

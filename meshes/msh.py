@@ -6,10 +6,9 @@ import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from mpi4py import MPI
-
 import gmsh
 import numpy as np
+from mpi4py import MPI
 
 from .domain import BOUNDARY_IDS, DOMAIN_ID, DomainMesh
 from .session import build_on_root, gmsh_model
@@ -67,62 +66,76 @@ def from_msh(
 
     def build() -> dict[str, int]:
         _merge(path)
-        if gmsh.model.getDimension() != 2:
-            raise MshFileError(f"from_msh: {path} holds a {gmsh.model.getDimension()}D mesh; granflow needs 2D")
-        _, xyz, _ = gmsh.model.mesh.getNodes()
-        z = xyz[2::3]
-        if len(z) and np.ptp(z) > 1e-12 * max(np.ptp(xyz[0::3]), np.ptp(xyz[1::3]), 1e-300):
-            raise MshFileError(f"from_msh: {path} is not a mesh in the xy-plane (z varies)")
+        _check_planar(path)
         found = [(d, t, gmsh.model.getPhysicalName(d, t)) for d, t in gmsh.model.getPhysicalGroups()]
-        by_key: dict[str | int, tuple[int, int]] = {}
-        for d, t, n in found:
-            if n:
-                by_key.setdefault(n, (d, t))
-            if d == 1:
-                by_key.setdefault(t, (d, t))
-        owner: dict[int, str] = {}
-        curves: dict[str, list[int]] = {}
-        for name, groups in mapping.items():
-            curves[name] = []
-            for g in groups:
-                if g not in by_key:
-                    raise MshBoundaryError(
-                        f"from_msh: {path} has no physical group {g!r} (asked for boundary {name!r}); "
-                        f"its physical groups are: {_describe(found) or 'none'}"
-                    )
-                d, t = by_key[g]
-                if d != 1:
-                    raise MshBoundaryError(
-                        f"from_msh: physical group {g!r} of {path} is not a curve group (dimension {d}); "
-                        f"boundary {name!r} needs curve groups; the file has: {_describe(found)}"
-                    )
-                for e in gmsh.model.getEntitiesForPhysicalGroup(1, t):
-                    e = int(e)
-                    if owner.setdefault(e, name) != name:
-                        raise MshBoundaryError(
-                            f"from_msh: curve {e} of {path} (group {g!r}) is claimed by both "
-                            f"{owner[e]!r} and {name!r}"
-                        )
-                    if e not in curves[name]:
-                        curves[name].append(e)
-        surfaces = [t for _, t in gmsh.model.getEntities(2)]
+        curves = _curves_of(path, mapping, found)
         if not any(len(tags) for tags in gmsh.model.mesh.getElements(2)[1]):
             raise MshFileError(
                 f"from_msh: {path} holds no 2D cells; gmsh only writes the elements of physical "
                 "groups, so add a physical surface (or set Mesh.SaveAll = 1) before writing it"
             )
-        for _, _, n in found:  # names outlive removePhysicalGroups()
-            if n:
-                gmsh.model.removePhysicalName(n)
-        gmsh.model.removePhysicalGroups()
-        for name, lines in curves.items():
-            gmsh.model.addPhysicalGroup(1, lines, BOUNDARY_IDS[name], name=name)
-        gmsh.model.addPhysicalGroup(2, surfaces, DOMAIN_ID, name="domain")
+        _rename_groups(found, curves)
         return {n: BOUNDARY_IDS[n] for n in sorted(curves, key=BOUNDARY_IDS.__getitem__)}
 
     domain = build_on_root(comm, build)
     _warn_untagged(domain, path)
     return domain
+
+
+def _check_planar(path: Path) -> None:
+    """MshFileError unless the current model is a 2D mesh in the xy-plane."""
+    if gmsh.model.getDimension() != 2:
+        raise MshFileError(f"from_msh: {path} holds a {gmsh.model.getDimension()}D mesh; "
+                           "granflow needs 2D")
+    _, xyz, _ = gmsh.model.mesh.getNodes()
+    z = xyz[2::3]
+    if len(z) and np.ptp(z) > 1e-12 * max(np.ptp(xyz[0::3]), np.ptp(xyz[1::3]), 1e-300):
+        raise MshFileError(f"from_msh: {path} is not a mesh in the xy-plane (z varies)")
+
+
+def _curves_of(path: Path, mapping: dict[str, list[str | int]],
+               found: list[tuple[int, int, str]]) -> dict[str, list[int]]:
+    """The curve entities of each granflow boundary; MshBoundaryError for a group the file
+    lacks, a group that is not a curve group, or a curve claimed twice."""
+    by_key: dict[str | int, tuple[int, int]] = {}
+    for d, t, n in found:
+        if n:
+            by_key.setdefault(n, (d, t))
+        if d == 1:
+            by_key.setdefault(t, (d, t))
+    owner: dict[int, str] = {}
+    curves: dict[str, list[int]] = {}
+    for name, groups in mapping.items():
+        curves[name] = []
+        for g in groups:
+            if g not in by_key:
+                raise MshBoundaryError(
+                    f"from_msh: {path} has no physical group {g!r} (asked for boundary {name!r}); "
+                    f"its physical groups are: {_describe(found) or 'none'}")
+            d, t = by_key[g]
+            if d != 1:
+                raise MshBoundaryError(
+                    f"from_msh: physical group {g!r} of {path} is not a curve group (dimension "
+                    f"{d}); boundary {name!r} needs curve groups; the file has: {_describe(found)}")
+            for e in (int(e) for e in gmsh.model.getEntitiesForPhysicalGroup(1, t)):
+                if owner.setdefault(e, name) != name:
+                    raise MshBoundaryError(f"from_msh: curve {e} of {path} (group {g!r}) is "
+                                           f"claimed by both {owner[e]!r} and {name!r}")
+                if e not in curves[name]:
+                    curves[name].append(e)
+    return curves
+
+
+def _rename_groups(found: list[tuple[int, int, str]], curves: dict[str, list[int]]) -> None:
+    """Replace the file's physical groups by granflow's boundaries and one domain."""
+    surfaces = [t for _, t in gmsh.model.getEntities(2)]
+    for _, _, n in found:  # names outlive removePhysicalGroups()
+        if n:
+            gmsh.model.removePhysicalName(n)
+    gmsh.model.removePhysicalGroups()
+    for name, lines in curves.items():
+        gmsh.model.addPhysicalGroup(1, lines, BOUNDARY_IDS[name], name=name)
+    gmsh.model.addPhysicalGroup(2, surfaces, DOMAIN_ID, name="domain")
 
 
 def _merge(path: Path) -> None:

@@ -9,11 +9,10 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from mpi4py import MPI
-
 import dolfinx.io.gmsh
 import gmsh
 import numpy as np
+from mpi4py import MPI
 
 from .domain import DomainMesh
 

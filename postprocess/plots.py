@@ -28,6 +28,7 @@ from postprocess.profiles import Profile, read_solution, scaled_velocity
 from solver.reference import ChuteReference, QuasistaticChute
 from solver.rheology import Rheology
 
+
 @dataclass(frozen=True)
 class ProfileCurve:
     """A cross-chute profile against y/b (0 on the centreline, 1 at the wall)."""

@@ -43,15 +43,31 @@ from typing import Any
 
 import numpy as np
 
-from postprocess.bands import (LinearFit, ReferenceBands, linear_fit, reference_bands,
-                               solid_fraction_band, velocity_band)
+from postprocess.bands import (
+    LinearFit,
+    ReferenceBands,
+    linear_fit,
+    reference_bands,
+    solid_fraction_band,
+    velocity_band,
+)
 from postprocess.pictures import PANELS, draw_fields
-from postprocess.plots import (BandCurve, ProfileCurve, plot_band_widths,
-                               plot_profiles, profile_curve, reference_curve)
+from postprocess.plots import (
+    BandCurve,
+    ProfileCurve,
+    plot_band_widths,
+    plot_profiles,
+    profile_curve,
+    reference_curve,
+)
 from postprocess.profiles import Profile, load_run, scaled_velocity
 from solver.case import Case, load_case
-from solver.reference import (ChuteReference, exact_chute, quasistatic_chute,
-                              threshold_mass_flow_rate)
+from solver.reference import (
+    ChuteReference,
+    exact_chute,
+    quasistatic_chute,
+    threshold_mass_flow_rate,
+)
 from solver.runs import chute_reference
 from solver.wellposedness import ill_posed_fraction, well_posed_intervals
 
@@ -208,6 +224,7 @@ class ReportRuns:
     def run(self, series: str, cases: Sequence[tuple[dict[str, Any], Case]]) -> list[Path]:
         """The run folder of each (label values, case); SolveFailed if one fails."""
         import solver.environment  # noqa: F401  (MPI before dolfinx)
+
         from mpi4py import MPI
 
         from solver.simulate import SolveFailed

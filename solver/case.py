@@ -15,11 +15,16 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
-                      model_validator)
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from solver.rheology import (POULIQUEN_F, POULIQUEN_F_INVERSE, POULIQUEN_G, Rheology,
-                             RheologyError, compile_expression)
+from solver.rheology import (
+    POULIQUEN_F,
+    POULIQUEN_F_INVERSE,
+    POULIQUEN_G,
+    Rheology,
+    RheologyError,
+    compile_expression,
+)
 
 Positive = Annotated[float, Field(gt=0)]
 

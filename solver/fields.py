@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 from pathlib import Path
 
-import solver.environment  # noqa: F401  (MPI before dolfinx)
 import basix.ufl
 import numpy as np
 import ufl

@@ -65,9 +65,17 @@ import ufl
 from dolfinx import fem
 from dolfinx.fem.forms import derivative_block
 
+from solver.conditions import (
+    BoundaryCondition,
+    CoulombWall,
+    FlowRate,
+    Grains,
+    LoadPath,
+    NoSlipWall,
+    Opening,
+    Symmetry,
+)
 from solver.dual import DualStress
-from solver.conditions import (BoundaryCondition, CoulombWall, FlowRate, Grains, LoadPath,
-                               NoSlipWall, Opening, Symmetry)
 from solver.regularization import RegularisedLaw, Scales
 from solver.rheology import PARAMETER_NAMES
 from solver.wellposedness import barker_gray_ufl, ill_posed_ufl

@@ -8,11 +8,11 @@ import numpy as np
 from mpi4py import MPI
 
 from solver.case import Case
-from solver.rheology import RheologyError
 from solver.conditions import LoadPath, LoadSteps
 from solver.forms import GranularForms
-from solver.regularization import Scales
 from solver.reference import ChuteReference, RegularisedChute, regularised_chute
+from solver.regularization import Scales
+from solver.rheology import RheologyError
 from solver.scenes import Scene, janssen_length, janssen_pressure
 
 

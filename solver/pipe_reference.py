@@ -43,9 +43,15 @@ from numpy.polynomial.chebyshev import chebint, chebpts1, chebvander
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from solver.reference import (FrictionProfiles, QuasistaticChute, adaptive_chebyshev,
-                              check_wall, chebyshev_interpolant, largest_friction,
-                              quasistatic_chute)
+from solver.reference import (
+    FrictionProfiles,
+    QuasistaticChute,
+    adaptive_chebyshev,
+    chebyshev_interpolant,
+    check_wall,
+    largest_friction,
+    quasistatic_chute,
+)
 from solver.rheology import Rheology, RheologyError
 
 _MARGIN = 0.1               # the profile runs this far in ln(lambda r) past the last wall needed

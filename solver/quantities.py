@@ -24,8 +24,7 @@ from solver.forms import GranularForms
 from solver.reference import ChuteReference
 from solver.runs import reference_summary
 from solver.scenes import Scene
-from solver.wellposedness import (SHEARED_INERTIAL_NUMBER, ill_posed_fraction,
-                                  well_posed_intervals)
+from solver.wellposedness import SHEARED_INERTIAL_NUMBER, ill_posed_fraction, well_posed_intervals
 
 
 def _assemble(forms: GranularForms, integrand: Any) -> float:

@@ -21,9 +21,16 @@ from mpi4py import MPI
 
 import meshes
 from solver.case import Case, Wall
+from solver.conditions import (
+    BoundaryCondition,
+    CoulombWall,
+    FlowRate,
+    Grains,
+    NoSlipWall,
+    Opening,
+    Symmetry,
+)
 from solver.reference import ChuteReference
-from solver.conditions import (BoundaryCondition, CoulombWall, FlowRate, Grains, NoSlipWall,
-                               Opening, Symmetry)
 
 
 @dataclass

@@ -10,6 +10,8 @@ and VTK output. Every failure is written through ``OutputFolder.fail`` and raise
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 import csv
 import dataclasses
 import math
@@ -18,7 +20,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import solver.environment  # noqa: F401  (MPI before dolfinx)
 import numpy as np
 from mpi4py import MPI
 
@@ -31,8 +32,14 @@ from solver.newton import ContinuationSolver, EpsSchedule, SolveResult
 from solver.output import OutputFolder, profile_points, write_profile
 from solver.plan import Attempt, PlanOutcome, WarmStart, first, plan, run_plan
 from solver.progress import Progress
-from solver.quantities import (RegularizationError, check_free_openings, chute_diagnosis,
-                               converged_summary, free_opening_pressures, mass_flows)
+from solver.quantities import (
+    RegularizationError,
+    check_free_openings,
+    chute_diagnosis,
+    converged_summary,
+    free_opening_pressures,
+    mass_flows,
+)
 from solver.reference import ChuteReference
 from solver.resources import check_resources
 from solver.runs import chute_reference
@@ -110,10 +117,10 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     progress = progress or Progress()
     say = progress.on_message or (lambda text: None)
     start = time.perf_counter()
-    resources = check_resources(case, comm)     # issue 13: InvalidInput above mesh.max_cells
+    resources = check_resources(case, comm)     # InvalidInput above mesh.max_cells
     folder = OutputFolder(directory, comm)
     folder.prepare()
-    say(resources.describe(case.mesh.max_cells))    # issue 13
+    say(resources.describe(case.mesh.max_cells))
     run = _set_up(case, comm, progress, say)
     try:
         warm: dict[str, Any] = {"used": False}
@@ -138,9 +145,9 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     summary = {"status": "converged", "solver": "fem", **base,
                **converged_summary(case, run.forms, run.scene,
                                    run.chute if run.fully_developed_chute else None)}
-    summary.update(_error_estimate(run, summary["mass_flow_rate"], one_solve, comm, say))
+    summary.update(_error_estimate(run, summary["mass_flow_rate"], one_solve, progress))
     _write_results(case, fields, folder, comm)
-    if case.output.vtk and case.output.pictures:    # issue 13: fields.png beside solution.pvd
+    if case.output.vtk and case.output.pictures:    # fields.png beside solution.pvd
         say(draw_staged(folder.path("solution.pvd"), case.geometry.symmetry, comm))
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")
@@ -155,7 +162,7 @@ mesh on, but the coarser mesh of the pair is not in that range yet
 (docs/silo/error_estimate.md)."""
 
 
-def _error_estimate(run: _Run, rate: float, one_solve: float, comm: MPI.Comm, say
+def _error_estimate(run: _Run, rate: float, one_solve: float, progress: Progress
                     ) -> dict[str, Any]:
     """summary.json ``mass_flow_rate_error_estimate`` of a computed discharge rate: Roache's
     grid convergence index of the mesh pair h, 2h (both cell sizes x 2, walked to the same
@@ -165,16 +172,18 @@ def _error_estimate(run: _Run, rate: float, one_solve: float, comm: MPI.Comm, sa
     fails."""
     if not run.rate_is_a_result or not run.case.solver.error_estimate:
         return {}
-    say("error estimate: the same case on a mesh twice as coarse")
+    if progress.on_message:
+        progress.on_message("error estimate: the same case on a mesh twice as coarse")
     data = run.case.model_dump(mode="json")
     data["mesh"].update(cell_size=2 * run.case.mesh.cell_size,
                         wall_cell_size=2 * run.case.mesh.wall_cell_size)
     eps_hat, eps_u_hat = run.forms.regularization       # the coarse walk ends where this did
     data["solver"].update(accuracy=None, error_estimate=False)
     data["solver"]["regularization"].update(shear_rate_eps=eps_hat, slip_eps=eps_u_hat)
-    coarse = _set_up(Case.model_validate(data), comm, Progress(), lambda text: None)
+    quiet = Progress(on_iteration=progress.on_iteration)     # the safe points, no stage lines
+    coarse = _set_up(Case.model_validate(data), run.forms.mesh.comm, quiet, lambda text: None)
     try:
-        outcome = _solve(coarse, None, {"used": False}, Progress(), lambda text: None)
+        outcome = _solve(coarse, None, {"used": False}, quiet, lambda text: None)
     finally:
         coarse.solver.close()
     regularization = run.regularization.remaining() if run.regularization else None

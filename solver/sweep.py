@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
 from solver.case import Case, CaseError, validate_case
 from solver.output import write_atomic
 

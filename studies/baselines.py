@@ -60,12 +60,13 @@ an iteration that does not get there, reported as such.
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import solver.environment  # noqa: F401  (MPI before dolfinx)
 import dolfinx.fem.petsc
 import numpy as np
 import ufl
@@ -74,8 +75,8 @@ from dolfinx.fem.forms import derivative_block
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from solver.forms import GranularForms
 from solver.case import SolverOptions
+from solver.forms import GranularForms
 from solver.snes import NewtonOptions, _prefix_counter
 
 

@@ -31,11 +31,13 @@ BRANCHES = {"slip_2x": 2.0, "stuck_0.1x": 0.1}
 
 def main() -> None:
     import solver.environment  # noqa: F401
+
+    from test_stress import Stress, reference_of, stress_case
+
     from postprocess.bands import reference_bands, solid_fraction_band, velocity_band
     from solver.output import read_profile
     from solver.simulate import run_case
     from solver.wellposedness import ill_posed_fraction
-    from test_stress import Stress, reference_of, stress_case
 
     rows = []
     work = Path(os.environ.get("TMPDIR", "/tmp")) / "granflow_grid_dependence"

@@ -34,15 +34,27 @@ from scipy.optimize import brentq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from conftest import jop  # noqa: E402
-from test_pipe_reference import (PIPE, gauss, linear_closed_form,  # noqa: E402
-                                 linear_rheology, mass_flow_by_quadrature, split_integral)
-
-from solver.pipe_reference import (PipeReference, _newton_collocation,  # noqa: E402
-                                   _radau_guess, exact_pipe, pipe_profile,
-                                   pipe_threshold_mass_flow_rate, quasistatic_pipe)
+from solver.pipe_reference import (  # noqa: E402
+    PipeReference,
+    _newton_collocation,
+    _radau_guess,
+    exact_pipe,
+    pipe_profile,
+    pipe_threshold_mass_flow_rate,
+    quasistatic_pipe,
+)
 from solver.reference import exact_chute, threshold_mass_flow_rate  # noqa: E402
 from solver.rheology import Rheology  # noqa: E402
+
+from conftest import jop  # noqa: E402
+from test_pipe_reference import (  # noqa: E402
+    PIPE,
+    gauss,
+    linear_closed_form,
+    linear_rheology,
+    mass_flow_by_quadrature,
+    split_integral,
+)
 
 R, RHO, G, D = PIPE["radius"], PIPE["grain_density"], PIPE["gravity"], PIPE["grain_diameter"]
 ANGLES = (22.0, 25.0, 28.0)

@@ -76,6 +76,7 @@ def best_of(repeats: int, action, comm, prepare=lambda: None) -> float:
 def one(refine: float, linear_solver: str) -> dict:
     """Measure one size (this process; under mpirun, all ranks)."""
     import solver.environment  # noqa: F401
+
     from mpi4py import MPI
 
     from solver.guess import initial_guess

@@ -24,6 +24,8 @@ Series (flat silo W = 0.1 m = 100 d, Coulomb walls and floor delta = 25 deg, sur
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 import argparse
 import csv
 import json
@@ -33,18 +35,24 @@ import time
 from pathlib import Path
 from typing import Any
 
-import solver.environment  # noqa: F401  (MPI before dolfinx)
 import numpy as np
 from matplotlib.figure import Figure
 from mpi4py import MPI
 
 from postprocess.plots import plot_speed_contour
 from postprocess.profiles import read_solution
-from studies.silo_fits import (beverloo_fit, dead_zone, fit_janssen, janssen_wall_stress,
-                              pure_power_law_exponent, shifted_power_law_fit, wall_stresses)
 from solver.case import Case, load_case
 from solver.output import write_atomic
 from solver.sweep import SWEEP_CSV, Setting, csv_text, run_sweep, sweep_cases
+from studies.silo_fits import (
+    beverloo_fit,
+    dead_zone,
+    fit_janssen,
+    janssen_wall_stress,
+    pure_power_law_exponent,
+    shifted_power_law_fit,
+    wall_stresses,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SILO, HOPPER = ROOT / "cases" / "silo_flat.yaml", ROOT / "cases" / "hopper.yaml"

@@ -18,6 +18,8 @@ default's, measured in the same session. Usage:
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 import argparse
 import csv
 import os
@@ -28,7 +30,6 @@ from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
-import solver.environment  # noqa: F401  (MPI before dolfinx)
 import solver.guess
 from solver.case import Case, load_case
 from solver.rheology import RheologyError

@@ -157,6 +157,7 @@ def baseline_rows(config: dict[str, Any], out: Path, time_cap_s: float) -> list[
     row that got there.
     """
     import solver.environment  # noqa: F401
+
     from mpi4py import MPI
 
     from solver.fields import sample

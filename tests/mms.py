@@ -52,12 +52,12 @@ Each source is multiplied by the forms' block scale (1/(rho_p g d^2) for momentu
 
 from __future__ import annotations
 
+import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
+
 import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-
-import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
 
 import dolfinx
 import gmsh
@@ -69,10 +69,10 @@ from mpi4py import MPI
 from meshes import BOUNDARY_IDS, DomainMesh
 from meshes.session import build_on_root
 from solver import forms as gf
-from solver.conditions import CoulombWall, Grains, Opening
 from solver.case import SolverOptions
-from solver.snes import NewtonOptions, SnesProblem
+from solver.conditions import CoulombWall, Grains, Opening
 from solver.rheology import pouliquen
+from solver.snes import NewtonOptions, SnesProblem
 
 EDGES = ("wall", "outlet", "top", "inlet")   # b = 0, a = 1, b = 1, a = 0 (counter-clockwise)
 

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import pytest
 import yaml
-from test_case_files import ROOT, granflow
 
 from solver.case import CaseError, validate_case
+
+from test_case_files import ROOT, granflow
 
 CHUTE = ROOT / "cases" / "chute_fully_developed.yaml"
 

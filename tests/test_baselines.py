@@ -13,8 +13,6 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from studies.work_precision import configure
-from studies import baselines
 from solver.fields import sample
 from solver.guess import initial_guess
 from solver.output import read_profile
@@ -22,6 +20,8 @@ from solver.runs import chute_reference
 from solver.scenes import build_scene
 from solver.simulate import build_forms, run_case
 from solver.snes import NewtonOptions
+from studies import baselines
+from studies.work_precision import configure
 
 COARSE = {"cell_size": 2e-3, "wall_refinement": 1, "element": "taylor_hood",
           "shear_rate_eps": 1e-3}

@@ -8,6 +8,7 @@ import pytest
 from solver.case import Case, load_case
 from solver.output import read_profile
 from solver.simulate import run_case
+
 from test_chute import DEFAULT
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from studies.work_precision import configure
 from solver.output import read_profile
 from solver.runs import chute_reference
 from solver.simulate import run_case
+from studies.work_precision import configure
 
 
 def test_p1p1_converges_to_1d(tmp_path):

@@ -15,10 +15,11 @@ from typing import Any
 import yaml
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
-from test_case_files import ROOT
 
 from solver.case import CaseError, load_case
 from studies.case_mutations import BASES, CASE_FILES, answer, mutated_case, runnable_case
+
+from test_case_files import ROOT
 
 FIXED = settings(deadline=None, database=None, derandomize=True,
                  suppress_health_check=[HealthCheck.too_slow])

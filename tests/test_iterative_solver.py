@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_stress import Stress, reference_of, stress_case
 
 from solver.case import Case, load_case
 from solver.output import read_profile
 from solver.simulate import run_case
+
 from test_case_files import ROOT
-from test_stress import Stress, reference_of, stress_case
 
 SMALL = Stress(width_d=20, eps=1e-5)
 KRYLOV_BOUND = {"small": 30, "default": 60}   # per Newton step (ksp_max_it is 400)

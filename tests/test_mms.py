@@ -30,17 +30,18 @@ Findings the tests pin down (details in the docstrings):
 
 from __future__ import annotations
 
+import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
+
 import dataclasses
 import math
-
-import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
 
 import pytest
 from mpi4py import MPI
 
-import mms
 from solver import forms as gf
 from solver.case import SolverOptions
+
+import mms
 
 COMM = MPI.COMM_WORLD
 SOLUTION = mms.Manufactured()

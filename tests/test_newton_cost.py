@@ -21,6 +21,7 @@ from solver.case import Case, load_case
 from solver.output import read_profile
 from solver.reference import regularised_chute
 from solver.simulate import run_case
+
 from test_chute import DEFAULT, chute_case, l2, reference_of
 
 

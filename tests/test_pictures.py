@@ -12,7 +12,6 @@ import pytest
 from matplotlib import colormaps
 from matplotlib.image import imread
 from scipy.spatial import cKDTree
-from test_case_files import granflow
 from test_postprocess import write_solution
 
 from postprocess.pictures import (
@@ -25,6 +24,8 @@ from postprocess.pictures import (
 )
 from postprocess.plots import offscreen_window
 from postprocess.profiles import read_solution
+
+from test_case_files import granflow
 
 VIRIDIS = cKDTree(colormaps["viridis"](np.linspace(0, 1, 256))[:, :3])
 

@@ -10,10 +10,16 @@ from numpy.polynomial.legendre import leggauss
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from conftest import JOP, jop
-from solver.pipe_reference import (PipeReference, exact_pipe, pipe_no_slip_capacity,
-                                   pipe_threshold_mass_flow_rate, quasistatic_pipe)
+from solver.pipe_reference import (
+    PipeReference,
+    exact_pipe,
+    pipe_no_slip_capacity,
+    pipe_threshold_mass_flow_rate,
+    quasistatic_pipe,
+)
 from solver.rheology import Rheology, RheologyError
+
+from conftest import JOP, jop
 
 PIPE = {"grain_diameter": 1e-3, "grain_density": 2500.0, "gravity": 9.81, "radius": 0.025}
 R, RHO, G = PIPE["radius"], PIPE["grain_density"], PIPE["gravity"]

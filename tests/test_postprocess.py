@@ -15,17 +15,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import jop
-from postprocess.bands import (linear_fit, reference_bands, solid_fraction_band,
-                               velocity_band)
+from postprocess.bands import linear_fit, reference_bands, solid_fraction_band, velocity_band
 from postprocess.flux import line_normal, profile_flux, solution_flux
-from postprocess.plots import (plot_band_fit, plot_profiles,
-                               profile_curve, reference_curve)
+from postprocess.plots import plot_band_fit, plot_profiles, profile_curve, reference_curve
 from postprocess.profiles import load_run, read_solution, sample_line, scaled_velocity
 from solver.case import load_case
 from solver.output import PROFILE_COLUMNS, profile_points, read_profile, write_profile
 from solver.reference import exact_chute, quasistatic_chute
 from solver.runs import reference_profile
+
+from conftest import jop
 
 B = 0.025                       # half-width [m]
 LENGTH = 0.02

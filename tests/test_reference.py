@@ -8,9 +8,14 @@ import numpy as np
 import pytest
 from numpy.polynomial.legendre import leggauss
 
+from solver.reference import (
+    exact_chute,
+    quasistatic_chute,
+    regularised_chute,
+    threshold_mass_flow_rate,
+)
+
 from conftest import jop
-from solver.reference import (exact_chute, quasistatic_chute, regularised_chute,
-                              threshold_mass_flow_rate)
 
 CHUTE = {"grain_diameter": 1e-3, "grain_density": 2500.0, "gravity": 9.81, "half_width": 0.025}
 TAN25 = math.tan(math.radians(25.0))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from solver.output import read_profile
+
 from test_case_files import granflow
 
 SUMMARY_KEYS = {"status", "newton_iterations", "wall_time_s", "dofs", "ranks", "mass_flow_rate",

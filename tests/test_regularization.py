@@ -3,17 +3,19 @@ and its pieces have the properties the forms rely on."""
 
 from __future__ import annotations
 
+import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
+
 import math
 
-import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
 import numpy as np
 import pytest
 import ufl
 from dolfinx import fem, mesh
 from mpi4py import MPI
 
-from conftest import jop
 from solver.regularization import RegularisedLaw, Scales
+
+from conftest import jop
 
 D, RHO_P, G = 1e-3, 2500.0, 9.81
 HATS = {"eps_hat": 1e-3, "eps_u_hat": 1e-4, "pressure_floor_hat": 0.5, "inertial_number_cap": 1.5}

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from test_case_files import ROOT
 
 from solver.case import load_case
+
+from test_case_files import ROOT
 
 CHUTE = ROOT / "cases" / "chute_fully_developed.yaml"
 SILO = ROOT / "cases" / "silo_flat.yaml"

@@ -8,10 +8,11 @@ from pathlib import Path
 import pytest
 import yaml
 from mpi4py import MPI
-from test_case_files import ROOT
 
 from solver.case import CaseError, load_case, validate_case
 from solver.resources import estimate
+
+from test_case_files import ROOT
 
 CASES = sorted((ROOT / "cases").glob("*.yaml"))
 CHUTE = ROOT / "cases" / "chute_fully_developed.yaml"

@@ -10,8 +10,15 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-from studies.silo_fits import (beverloo_fit, dead_zone, fit_janssen, janssen_wall_stress,
-                              pure_power_law_exponent, shifted_power_law_fit, wall_stresses)
+from studies.silo_fits import (
+    beverloo_fit,
+    dead_zone,
+    fit_janssen,
+    janssen_wall_stress,
+    pure_power_law_exponent,
+    shifted_power_law_fit,
+    wall_stresses,
+)
 
 D = np.array([6, 8, 10, 12, 15, 20, 25]) * 1e-3
 d, g, rho_b = 1e-3, 9.81, 1500.0

@@ -8,10 +8,16 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from conftest import JOP, jop
 from solver.rheology import Rheology
-from solver.wellposedness import (barker_gray, barker_gray_ufl, friction_exponent,
-                                  ill_posed_fraction, well_posed_intervals)
+from solver.wellposedness import (
+    barker_gray,
+    barker_gray_ufl,
+    friction_exponent,
+    ill_posed_fraction,
+    well_posed_intervals,
+)
+
+from conftest import JOP, jop
 
 MU_S, MU_2, I0 = JOP["mu_s"], JOP["mu_2"], JOP["I0"]
 
