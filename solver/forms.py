@@ -266,13 +266,12 @@ class _Terms:
     direction: Any = None       # S of the deviatoric stress p_+ G S (None: 2 D(u) / |gamma_dot|_eps)
 
     def sigma(self) -> Any:
-        """sigma = -p I + p_+ G S, eq. (mod3) with the viscosity (eta2): S = 2 D(u) /
-        |gamma_dot|_eps, or the primal-dual Jacobian's S (``DualStress``)."""
-        f = self.fields
-        S = self.direction if self.direction is not None \
-            else 2 * ufl.sym(ufl.grad(self.u)) / f["regularized_shear_rate"]
-        return -self.p * ufl.Identity(self.mesh.geometry.dim) \
-            + f["floored_pressure"] * f["friction"] * S
+        """sigma = -p I + 2 eta D(u), eq. (mod3) with the viscosity (eta2); with the
+        primal-dual Jacobian's direction S (``DualStress``), -p I + p_+ G S."""
+        f, identity = self.fields, ufl.Identity(self.mesh.geometry.dim)
+        if self.direction is None:
+            return -self.p * identity + 2 * f["viscosity"] * ufl.sym(ufl.grad(self.u))
+        return -self.p * identity + f["floored_pressure"] * f["friction"] * self.direction
 
 
 def _constitutive_fields(law: RegularisedLaw, u: Any, p: Any) -> dict[str, Any]:
