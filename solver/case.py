@@ -237,7 +237,7 @@ class Regularization(_Strict):
                                       "p_floor^2))/2 used where sqrt(p) and p G appear, in units "
                                       "of rho_p g d (raised at free outlets: `outlet_floor`)")
     outlet_floor: Positive = _field(
-        0.25, "at a free outlet (silo orifice, hopper outlet) the pressure floor is at least this "
+        1.0, "at a free outlet (silo orifice, hopper outlet) the pressure floor is at least this "
         "times rho_b g h, h the outlet's cell size: the pressure over about one cell, over "
         "which the floor spreads the dilation at p -> 0; it vanishes with h "
         "(docs/decisions/orifice.md)")

@@ -1,0 +1,132 @@
+"""Issue 12's robustness matrix, Beverloo on a fine mesh and the sandglass mesh series.
+
+    PYTHONPATH=. .venv/bin/python studies/silo_matrix.py [--only GROUP ...] [--reuse]
+
+Every run is one `granflow run` in its own process (``studies.silo_before.run_one``: its
+case file, log and 1-minute load average under ``--runs``, default results/silo_matrix/),
+one at a time. Groups:
+
+- ``robustness``: the flat silo (cases/silo_flat.yaml, H = 0.1 m) at D = 5, 8, 12, 20, 30,
+  40 d x Coulomb (25 deg) and no-slip walls and floor x top surcharge 0 and 2 rho_p g d,
+  on the case mesh;
+- ``beverloo``: D = 5 ... 40 d on the finest mesh of session 3's study (2.5 mm, walls and
+  orifice 0.625 mm), Coulomb walls, surcharge 2 rho_p g d;
+- ``hopper``: cases/hopper.yaml at half-angles 15 ... 75 deg on the case mesh and the
+  finest, walked to eps_hat = 1e-6 (no early stop);
+- ``height``: the flat silo at H = W ... 3 W;
+- ``sandglass``: cases/sandglass.yaml at Basilisk's six orifices on the case mesh and on
+  meshes sqrt(2) and 2 times finer.
+
+Every run keeps the case's defaults but for the keys named here; no error estimate (it is
+a second solve) and no VTK or picture. The summaries go to ``<docs>/matrix.csv`` (default
+docs/silo/matrix/), one row per run: status, attempts, iterations, cost, rate, eps reached.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+from studies.silo_before import HALF_WIDTHS, ROOT, published, run_one
+
+D = 1.0e-3
+SURCHARGE_2 = 2 * 2500.0 * 9.81 * D       # 2 rho_p g d [Pa]
+QUIET = {"solver.error_estimate": False, "output.vtk": False, "output.pictures": False,
+         "output.profiles": []}
+FINEST = {"mesh.cell_size": 2.5e-3, "mesh.wall_cell_size": 6.25e-4}
+
+
+def robustness() -> list[tuple[str, str, dict]]:
+    runs = []
+    for walls, wall in (("coulomb", {"friction_angle_deg": 25.0}), ("noslip", {"no_slip": True})):
+        for surcharge in (0.0, SURCHARGE_2):
+            for n in (5, 8, 12, 20, 30, 40):
+                runs.append((f"robust_D{n}d_{walls}_s{surcharge:.0f}", "cases/silo_flat.yaml",
+                             {**QUIET, "geometry.height": 0.1, "geometry.orifice_width": n * D,
+                              "walls": wall, "floor": wall, "top.surcharge": surcharge}))
+    return runs
+
+
+def beverloo() -> list[tuple[str, str, dict]]:
+    return [(f"beverloo_D{n}d", "cases/silo_flat.yaml",
+             {**QUIET, **FINEST, "geometry.height": 0.1, "geometry.orifice_width": n * D,
+              "top.surcharge": SURCHARGE_2}) for n in (5, 6, 8, 10, 12, 15, 20, 25, 30, 40)]
+
+
+def hopper() -> list[tuple[str, str, dict]]:
+    runs = []
+    for mesh, sizes in (("case", {}), ("finest", FINEST)):
+        for angle in (15.0, 22.5, 30.0, 45.0, 60.0, 75.0):
+            runs.append((f"hopper_{angle:g}deg_{mesh}", "cases/hopper.yaml",
+                         {**QUIET, **sizes, "geometry.half_angle_deg": angle,
+                          "solver.accuracy": None}))
+    return runs
+
+
+def height() -> list[tuple[str, str, dict]]:
+    return [(f"height_{k:g}W", "cases/silo_flat.yaml", {**QUIET, "geometry.height": k * 0.1})
+            for k in (1.0, 1.5, 2.0, 2.5, 3.0)]
+
+
+def sandglass() -> list[tuple[str, str, dict]]:
+    runs = []
+    for mesh, factor in (("case", 1.0), ("fine", 2**0.5), ("finest", 2.0)):
+        for w in HALF_WIDTHS:
+            runs.append((f"sandglass_W{w:g}_{mesh}", "cases/sandglass.yaml",
+                         {**QUIET, "geometry.orifice_width": round(2 * w, 10),
+                          "mesh.cell_size": 0.1 / factor, "mesh.wall_cell_size": 0.025 / factor,
+                          "solver.time_limit_s": 1800.0}))
+    return runs
+
+
+GROUPS = {"robustness": robustness, "beverloo": beverloo, "hopper": hopper, "height": height,
+          "sandglass": sandglass}
+KEYS = ("status", "reason", "attempts", "newton_iterations", "cost_in_linear_solves", "dofs",
+        "wall_time_s", "mass_flow_rate", "outflow_solid_fraction", "outlet_integral")
+
+
+def row(group: str, label: str, overrides: dict, runs_dir: Path, basilisk: dict) -> dict:
+    out = runs_dir / label
+    path = out / "summary.json" if (out / "summary.json").exists() else out / "failed/summary.json"
+    summary = json.loads(path.read_text()) if path.exists() else {"status": "no summary"}
+    run = json.loads((out / "study_run.json").read_text())
+    newton = summary.get("newton", {})
+    geometry = summary.get("parameters", {}).get("geometry", {})
+    opening = geometry.get("orifice_width", geometry.get("outlet_width"))
+    half = round(opening / 2, 6) if opening else None
+    return {"group": group, "label": label, **{k: summary.get(k) for k in KEYS},
+            "final_eps_hat": newton.get("final_eps_hat"),
+            "stages": len(newton.get("stages", [])),
+            "basilisk_Q_published": basilisk.get(half) if group == "sandglass" else None,
+            "overrides": json.dumps({k: v for k, v in overrides.items() if k not in QUIET}),
+            "exit_code": run["exit_code"], "load_mean": round(run["load_mean"], 2)}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="*", choices=sorted(GROUPS), help="groups to run")
+    parser.add_argument("--runs", type=Path, default=ROOT / "results" / "silo_matrix")
+    parser.add_argument("--docs", type=Path, default=ROOT / "docs" / "silo" / "matrix")
+    parser.add_argument("--reuse", action="store_true", help="tables from the runs there")
+    args = parser.parse_args()
+    basilisk, rows = published(), []
+    for group in args.only or list(GROUPS):
+        for label, case_file, overrides in GROUPS[group]():
+            if not args.reuse:
+                run_one(label, case_file, overrides, args.runs)
+            if (args.runs / label / "study_run.json").exists():
+                rows.append(row(group, label, overrides, args.runs, basilisk))
+    args.docs.mkdir(parents=True, exist_ok=True)
+    path = args.docs / ("matrix.csv" if not args.only else f"matrix_{'_'.join(args.only)}.csv")
+    with path.open("w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    print(f"{sum(r['status'] == 'converged' for r in rows)}/{len(rows)} converged -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
