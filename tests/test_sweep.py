@@ -118,7 +118,10 @@ def small_silo(surcharge: float) -> Case:
     data["geometry"]["height"] = 0.1
     data["mesh"].update(cell_size=1.0e-2, wall_cell_size=1.25e-3)
     data["top"]["surcharge"] = surcharge
-    data["output"] = {"vtk": False, "profiles": [
+    # to the final eps (no early stop: warm and cold runs then end at the same eps), no
+    # error estimate (a second solve)
+    data["solver"].update(accuracy=None, error_estimate=False)
+    data["output"] = {"vtk": False, "pictures": False, "profiles": [
         {"name": "orifice", "start": [0.0, 0.0], "end": [0.01, 0.0], "points": 41}]}
     return Case.model_validate(data)
 
