@@ -310,6 +310,10 @@ class LoadContinuation(_Strict):
     max_step: Positive = _field(0.5, "largest step in t")
     min_step: Positive = _field(1.0 / 256, "smallest step in t before giving up")
     max_stages: int = _field(60, "bound on the stages of the load walk", ge=1, le=10_000)
+    opening_eps_hat: Positive = _field(
+        0.1, "silos and hoppers: eps_hat at which the orifice is opened (the walk starts there "
+        "if it is above continuation.start); the material creeps more there and the opening "
+        "is smoother (docs/decisions/opening.md)")
     surcharge_eps_hat: Positive = _field(
         1.0e-4, "developing chute: eps_hat at which the surcharge is walked (the plug is "
         "rigid there; at larger eps it creeps in the ill-posed range and Newton stalls)")

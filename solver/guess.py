@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from mpi4py import MPI
 
@@ -94,8 +92,9 @@ def orifice_load_path(case: Case, forms: GranularForms, floor_pressure: float
 
     The orifice (or outlet) starts loaded by the Janssen pressure at the floor, so that
     the material at rest under Janssen's pressure (the guess) nearly solves the problem;
-    its normal stress is then walked to 0 (traction free) at the first, large eps, and
-    the regularisation afterwards (LoadPath.eps_hat = inf). Started directly with a free
+    its normal stress (the pressure there: a free outlet) is then walked to 0 at
+    ``solver.load_continuation.opening_eps_hat``, and the regularisation afterwards.
+    Started directly with a free
     orifice, Newton meets the singular orifice edges (Coulomb floor against a free
     boundary) and the vanishing pressure along the orifice with a state at rest, and
     stalls at every eps.
@@ -105,7 +104,7 @@ def orifice_load_path(case: Case, forms: GranularForms, floor_pressure: float
         return None
     return LoadPath(constants=[forms.boundary_constants[name]], start=[floor_pressure],
                     end=[0.0], steps=LoadSteps.from_case(case), label=f"{name} stress",
-                    eps_hat=math.inf)
+                    eps_hat=case.solver.load_continuation.opening_eps_hat)
 
 
 def developing_chute_load_path(case: Case, forms: GranularForms, ref: ChuteReference,

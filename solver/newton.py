@@ -364,14 +364,15 @@ class ContinuationSolver:
 
 def _split_for_load(schedule: EpsSchedule, path: LoadPath) -> list[EpsSchedule]:
     """The eps walk cut where eps_hat reaches ``path.eps_hat`` (the load is walked there):
-    a single stage at the start if ``path.eps_hat`` is not below it, the whole walk (load
-    walked at its end) if ``path.eps_hat`` is None or below the final eps."""
+    a single stage at ``path.eps_hat`` first if that is not below the start (the walk then
+    starts there, eps_u in proportion), the whole walk (load walked at its end) if
+    ``path.eps_hat`` is None or below the final eps."""
     e0, e1 = schedule.eps_hat
-    if path.eps_hat is not None and path.eps_hat >= e0:     # load first, at the start eps
-        u0 = schedule.eps_u_hat[0]
-        return [dataclasses.replace(schedule, eps_hat=(e0, e0), eps_u_hat=(u0, u0)),
-                dataclasses.replace(schedule, policy=dataclasses.replace(schedule.policy,
-                                                                         max_backoff=0.0))]
+    if path.eps_hat is not None and path.eps_hat >= e0:     # load first, at its eps
+        u0 = schedule.eps_u_hat[0] * path.eps_hat / e0
+        walk = schedule.starting_at(path.eps_hat, u0)
+        return [dataclasses.replace(walk, eps_hat=(path.eps_hat, path.eps_hat),
+                                    eps_u_hat=(u0, u0)), walk]
     if path.eps_hat is None or not e1 < path.eps_hat < e0:
         return [schedule]
     return list(schedule.split_at(path.eps_hat))

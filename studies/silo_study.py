@@ -67,12 +67,14 @@ MESHES = ((5.0e-3, 1.25e-3), (3.5355e-3, 8.8388e-4), (2.5e-3, 6.25e-4))
 FINE_ORIFICE_WIDTHS = (0.010, 0.012, 0.015, 0.018, 0.020, 0.025, 0.008)
 # widths that failed are run again with a more patient Newton (same final eps, so the same
 # problem; another path to it)
-PATIENT = (("solver.newton.max_iterations", (50,)),
-           ("solver.continuation.min_step_decades", (1.0 / 128,)))
+PATIENT = (
+    ("solver.newton.max_iterations", (50,)),
+    ("solver.continuation.min_step_decades", (1.0 / 128,)),
+)
 HALF_ANGLES = (15.0, 22.5, 30.0, 45.0, 60.0, 75.0)
 DEAD_ZONE_HEIGHT = 0.2
-FRACTION = 1e-3                      # dead zone: |u| < FRACTION x mean orifice speed
-FAILED: dict[str, list[str]] = {}    # series -> runs that did not converge (left out)
+FRACTION = 1e-3  # dead zone: |u| < FRACTION x mean orifice speed
+FAILED: dict[str, list[str]] = {}  # series -> runs that did not converge (left out)
 
 
 Series = list[tuple[dict[str, Any], Case]]
@@ -105,18 +107,24 @@ def series(name: str, cases: Series, runs: Path, rerun: bool) -> list[dict[str, 
             done.append(row)
             if MPI.COMM_WORLD.rank == 0:
                 write_atomic(folder / SWEEP_CSV, csv_text(done))
-            print(f"  {name} {row['run']}: {row['status']}, "
-                  f"{row.get('mass_flow_rate', math.nan):.6g} kg/(m s), "
-                  f"{row['newton_iterations']} its, {row['wall_time_s']:.1f} s", flush=True)
+            print(
+                f"  {name} {row['run']}: {row['status']}, "
+                f"{row.get('mass_flow_rate', math.nan):.6g} kg/(m s), "
+                f"{row['newton_iterations']} its, {row['wall_time_s']:.1f} s",
+                flush=True,
+            )
 
         run_sweep(cases, folder, MPI.COMM_WORLD, on_run=on_run)
         print(f"{name}: {time.perf_counter() - start:.0f} s", flush=True)
-    if not (folder / SWEEP_CSV).is_file():      # a retry that was not needed
+    if not (folder / SWEEP_CSV).is_file():  # a retry that was not needed
         return []
     with (folder / SWEEP_CSV).open() as stream:
         rows = list(csv.DictReader(stream))
-    FAILED[name] = [f"{row['run']} ({row.get('reason', '')}; {float(row['wall_time_s']):.0f} s)"
-                    for row in rows if row["status"] != "converged"]
+    FAILED[name] = [
+        f"{row['run']} ({row.get('reason', '')}; {float(row['wall_time_s']):.0f} s)"
+        for row in rows
+        if row["status"] != "converged"
+    ]
     return [row for row in rows if row["status"] == "converged"]
 
 
@@ -126,8 +134,9 @@ def write_csv(path: Path, columns: dict[str, Any]) -> None:
         writer = csv.writer(stream)
         writer.writerow(names)
         for row in zip(*(np.atleast_1d(columns[n]) for n in names), strict=True):
-            writer.writerow([f"{v:.10g}" if isinstance(v, (float, np.floating)) else v
-                             for v in row])
+            writer.writerow(
+                [f"{v:.10g}" if isinstance(v, (float, np.floating)) else v for v in row]
+            )
 
 
 def _axes(size: tuple[float, float] = (5.5, 4.0)):
@@ -149,15 +158,24 @@ def bulk_density(case: Case) -> float:
 
 
 def run_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    return {"runs": len(rows), "newton_iterations": int(column(rows, "newton_iterations").sum()),
-            "wall_time_s": float(column(rows, "wall_time_s").sum()),
-            "dofs": [int(float(r["dofs"])) for r in rows],
-            "warm_start_converged": [r.get("warm_start.converged", "") for r in rows],
-            "max_mass_balance_error": float(column(rows, "mass_balance_relative_error").max())}
+    return {
+        "runs": len(rows),
+        "newton_iterations": int(column(rows, "newton_iterations").sum()),
+        "wall_time_s": float(column(rows, "wall_time_s").sum()),
+        "dofs": [int(float(r["dofs"])) for r in rows],
+        "warm_start_converged": [r.get("warm_start.converged", "") for r in rows],
+        "max_mass_balance_error": float(column(rows, "mass_balance_relative_error").max()),
+    }
 
 
-def beverloo_series(name: str, widths: tuple[float, ...], mesh: dict[str, float],
-                    runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
+def beverloo_series(
+    name: str,
+    widths: tuple[float, ...],
+    mesh: dict[str, float],
+    runs: Path,
+    docs: Path,
+    rerun: bool,
+) -> dict[str, Any]:
     """Rate against orifice width at H = 0.1 m on one mesh (``mesh``: keys of the case's
     mesh section changed, {} for the case's own): Beverloo's C and k, the free exponent n of
     W_dot = A (D - k d)^n, the pure log-log slope; ``docs/<name>.csv``. Widths that fail
@@ -166,32 +184,55 @@ def beverloo_series(name: str, widths: tuple[float, ...], mesh: dict[str, float]
     rows = series(name, sweep(base, SILO, ("geometry.orifice_width", widths)), runs, rerun)
     done = {float(row["geometry.orifice_width"]) for row in rows}
     if retry := tuple(w for w in widths if w not in done):
-        rows += series(f"{name}_retry", sweep(base, SILO, ("geometry.orifice_width", retry),
-                                              *PATIENT), runs, rerun)
+        rows += series(
+            f"{name}_retry",
+            sweep(base, SILO, ("geometry.orifice_width", retry), *PATIENT),
+            runs,
+            rerun,
+        )
     rows.sort(key=lambda row: float(row["geometry.orifice_width"]))
     D, W = column(rows, "geometry.orifice_width"), column(rows, "mass_flow_rate")
     rho_b, g, d = bulk_density(base), base.gravity_magnitude, base.material.grain_diameter
     bev = beverloo_fit(D, W, rho_b, g, d)
     free = shifted_power_law_fit(D, W, d)
     phi_out = column(rows, "outflow_solid_fraction")
-    volume = shifted_power_law_fit(D, W * base.material.rheology.phi_max / phi_out, d)   # at phi_max
-    write_csv(docs / f"{name}.csv", {
-        "orifice_width_m": D, "mass_flow_rate_kg_per_m_s": W,
-        "mass_flow_in_kg_per_m_s": column(rows, "mass_flow_in"),
-        "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
-        "beverloo_fit_kg_per_m_s": bev.C * rho_b * math.sqrt(g) * (D - bev.k * d) ** 1.5,
-        "free_power_law_fit_kg_per_m_s": free.A * (D - free.k * d) ** free.n,
-        "outflow_solid_fraction": phi_out,
-        "dofs": column(rows, "dofs"), "newton_iterations": column(rows, "newton_iterations"),
-        "wall_time_s": column(rows, "wall_time_s")})
-    return {"cell_size_m": base.mesh.cell_size, "wall_cell_size_m": base.mesh.wall_cell_size,
-            "orifice_width_m": D.tolist(), "mass_flow_rate": W.tolist(), "rho_b": rho_b,
-            "g": g, "d": d, "beverloo": {"C": bev.C, "k": bev.k, "rms": bev.rms},
-            "free_power_law": {"A": free.A, "k": free.k, "n": free.n, "rms": free.rms},
-            "pure_power_law_n": pure_power_law_exponent(D, W),
-            "phi_max": base.material.rheology.phi_max, "outflow_solid_fraction": phi_out.tolist(),
-            "volume_flux_free_power_law": {"A": volume.A, "k": volume.k, "n": volume.n,
-                                           "rms": volume.rms}, **run_summary(rows)}
+    volume = shifted_power_law_fit(D, W * base.material.rheology.phi_max / phi_out, d)  # at phi_max
+    write_csv(
+        docs / f"{name}.csv",
+        {
+            "orifice_width_m": D,
+            "mass_flow_rate_kg_per_m_s": W,
+            "mass_flow_in_kg_per_m_s": column(rows, "mass_flow_in"),
+            "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
+            "beverloo_fit_kg_per_m_s": bev.C * rho_b * math.sqrt(g) * (D - bev.k * d) ** 1.5,
+            "free_power_law_fit_kg_per_m_s": free.A * (D - free.k * d) ** free.n,
+            "outflow_solid_fraction": phi_out,
+            "dofs": column(rows, "dofs"),
+            "newton_iterations": column(rows, "newton_iterations"),
+            "wall_time_s": column(rows, "wall_time_s"),
+        },
+    )
+    return {
+        "cell_size_m": base.mesh.cell_size,
+        "wall_cell_size_m": base.mesh.wall_cell_size,
+        "orifice_width_m": D.tolist(),
+        "mass_flow_rate": W.tolist(),
+        "rho_b": rho_b,
+        "g": g,
+        "d": d,
+        "beverloo": {"C": bev.C, "k": bev.k, "rms": bev.rms},
+        "free_power_law": {"A": free.A, "k": free.k, "n": free.n, "rms": free.rms},
+        "pure_power_law_n": pure_power_law_exponent(D, W),
+        "phi_max": base.material.rheology.phi_max,
+        "outflow_solid_fraction": phi_out.tolist(),
+        "volume_flux_free_power_law": {
+            "A": volume.A,
+            "k": volume.k,
+            "n": volume.n,
+            "rms": volume.rms,
+        },
+        **run_summary(rows),
+    }
 
 
 def study_beverloo(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
@@ -202,8 +243,14 @@ def study_beverloo(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
 def study_beverloo_fine(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
     """The finest mesh of the mesh series, D = 8 ... 25 d."""
     cell, wall = MESHES[-1]
-    return beverloo_series("beverloo_fine", FINE_ORIFICE_WIDTHS,
-                           {"cell_size": cell, "wall_cell_size": wall}, runs, docs, rerun)
+    return beverloo_series(
+        "beverloo_fine",
+        FINE_ORIFICE_WIDTHS,
+        {"cell_size": cell, "wall_cell_size": wall},
+        runs,
+        docs,
+        rerun,
+    )
 
 
 def compare_beverloo(coarse: dict[str, Any], fine: dict[str, Any]) -> dict[str, Any]:
@@ -211,17 +258,24 @@ def compare_beverloo(coarse: dict[str, Any], fine: dict[str, Any]) -> dict[str, 
     mesh's fits over those widths only (the same range as the fine series)."""
     D, W = np.array(coarse["orifice_width_m"]), np.array(coarse["mass_flow_rate"])
     common = np.isin(np.round(D, 9), np.round(fine["orifice_width_m"], 9))
-    W_fine = np.array([W_f for D_f, W_f in zip(fine["orifice_width_m"], fine["mass_flow_rate"])
-                       if np.isclose(D_f, D[common]).any()])
+    W_fine = np.array(
+        [
+            W_f
+            for D_f, W_f in zip(fine["orifice_width_m"], fine["mass_flow_rate"])
+            if np.isclose(D_f, D[common]).any()
+        ]
+    )
     bev = beverloo_fit(D[common], W[common], coarse["rho_b"], coarse["g"], coarse["d"])
     free = shifted_power_law_fit(D[common], W[common], coarse["d"])
-    return {"orifice_width_m": D[common].tolist(),
-            "case_mesh_over_fine_minus_1": (W[common] / W_fine - 1).tolist(),
-            "case_mesh_same_widths": {"beverloo": {"C": bev.C, "k": bev.k, "rms": bev.rms},
-                                      "free_power_law": {"A": free.A, "k": free.k,
-                                                         "n": free.n, "rms": free.rms},
-                                      "pure_power_law_n": pure_power_law_exponent(D[common],
-                                                                                  W[common])}}
+    return {
+        "orifice_width_m": D[common].tolist(),
+        "case_mesh_over_fine_minus_1": (W[common] / W_fine - 1).tolist(),
+        "case_mesh_same_widths": {
+            "beverloo": {"C": bev.C, "k": bev.k, "rms": bev.rms},
+            "free_power_law": {"A": free.A, "k": free.k, "n": free.n, "rms": free.rms},
+            "pure_power_law_n": pure_power_law_exponent(D[common], W[common]),
+        },
+    }
 
 
 def plot_beverloo(series_: dict[str, dict[str, Any]], path: Path) -> None:
@@ -235,12 +289,22 @@ def plot_beverloo(series_: dict[str, dict[str, Any]], path: Path) -> None:
         fine = np.linspace(D.min() * 0.9, D.max() * 1.05, 200)
         scale = r["rho_b"] * math.sqrt(r["g"])
         left.plot(D / d, W, marker, color=colour, mfc="none", label=label)
-        left.plot(fine / d, bev["C"] * scale * (fine - bev["k"] * d) ** 1.5, "-", color=colour,
-                  label=f"Beverloo: C = {bev['C']:.3f}, k = {bev['k']:.2f}")
+        left.plot(
+            fine / d,
+            bev["C"] * scale * (fine - bev["k"] * d) ** 1.5,
+            "-",
+            color=colour,
+            label=f"Beverloo: C = {bev['C']:.3f}, k = {bev['k']:.2f}",
+        )
         shifted = D - free["k"] * d
         right.loglog(shifted / d, W, marker, color=colour, mfc="none", label=label)
-        right.loglog(shifted / d, free["A"] * shifted ** free["n"], "-", color=colour,
-                     label=f"A (D - k d)^n: n = {free['n']:.3f}, k = {free['k']:.2f}")
+        right.loglog(
+            shifted / d,
+            free["A"] * shifted ** free["n"],
+            "-",
+            color=colour,
+            label=f"A (D - k d)^n: n = {free['n']:.3f}, k = {free['k']:.2f}",
+        )
     left.set(xlabel="orifice width D / d", ylabel="discharge rate W [kg/(m s)]")
     left.legend(fontsize=8)
     right.set(xlabel="(D - k d) / d, k of each free fit", ylabel="W [kg/(m s)]")
@@ -253,23 +317,33 @@ def study_height(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
     rows = series("height", sweep(case, SILO, ("geometry.height", HEIGHTS)), runs, rerun)
     H, W = column(rows, "geometry.height"), column(rows, "mass_flow_rate")
     width = case.geometry.width
-    write_csv(docs / "height.csv", {
-        "fill_height_m": H, "height_over_width": H / width, "mass_flow_rate_kg_per_m_s": W,
-        "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
-        "dofs": column(rows, "dofs"), "newton_iterations": column(rows, "newton_iterations"),
-        "wall_time_s": column(rows, "wall_time_s")})
+    write_csv(
+        docs / "height.csv",
+        {
+            "fill_height_m": H,
+            "height_over_width": H / width,
+            "mass_flow_rate_kg_per_m_s": W,
+            "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
+            "dofs": column(rows, "dofs"),
+            "newton_iterations": column(rows, "newton_iterations"),
+            "wall_time_s": column(rows, "wall_time_s"),
+        },
+    )
     figure, axes = _axes()
     axes.plot(H / width, W, "o-")
     axes.axvline(2.0, color="grey", linestyle=":")
-    axes.set(xlabel="fill height H / W", ylabel="discharge rate W [kg/(m s)]",
-             ylim=(0, 1.15 * W.max()))
+    axes.set(
+        xlabel="fill height H / W", ylabel="discharge rate W [kg/(m s)]", ylim=(0, 1.15 * W.max())
+    )
     _save(figure, docs / "height.png")
     beyond = W[H >= 2 * width]
-    result = {"fill_height_m": H.tolist(), "mass_flow_rate": W.tolist(),
-              "spread_beyond_2W": float((beyond.max() - beyond.min()) / beyond.mean()),
-              "spread_from_W": float((W[H >= width].max() - W[H >= width].min())
-                                     / W[H >= width].mean()),
-              **run_summary(rows)}
+    result = {
+        "fill_height_m": H.tolist(),
+        "mass_flow_rate": W.tolist(),
+        "spread_beyond_2W": float((beyond.max() - beyond.min()) / beyond.mean()),
+        "spread_from_W": float((W[H >= width].max() - W[H >= width].min()) / W[H >= width].mean()),
+        **run_summary(rows),
+    }
     result["dead_zone"] = study_dead_zone(rows, runs, docs, case)
     result["janssen"] = study_janssen(rows, runs, docs, case)
     return result
@@ -280,24 +354,33 @@ def _run_folder(rows: list[dict[str, Any]], runs: Path, key: str, value: float) 
     return runs / "height" / row["run"]
 
 
-def study_dead_zone(rows: list[dict[str, Any]], runs: Path, docs: Path,
-                    case: Case) -> dict[str, Any]:
+def study_dead_zone(
+    rows: list[dict[str, Any]], runs: Path, docs: Path, case: Case
+) -> dict[str, Any]:
     """Corner dead zone of the H = 0.2 m silo (the case), |u| < 1e-3 x orifice speed."""
     g = case.geometry
     grid = read_solution(_run_folder(rows, runs, "geometry.height", DEAD_ZONE_HEIGHT))
     zone = dead_zone(grid, g.width, DEAD_ZONE_HEIGHT, g.orifice_width, FRACTION)
-    plot_speed_contour(grid, docs / "dead_zone.png", zone.threshold,
-                       low=zone.threshold / 100,
-                       title=f"white: speed = 1e-3 x orifice speed {zone.orifice_speed:.3f} m/s",
-                       mirror=True)
-    return {"orifice_speed": zone.orifice_speed, "threshold": zone.threshold,
-            "area_one_corner_m2": zone.area, "floor_extent_m": zone.floor_extent,
-            "wall_extent_m": zone.wall_extent, "sampling_spacing_m": zone.spacing,
-            "fraction_of_silo_area": 2 * zone.area / (g.width * DEAD_ZONE_HEIGHT)}
+    plot_speed_contour(
+        grid,
+        docs / "dead_zone.png",
+        zone.threshold,
+        low=zone.threshold / 100,
+        title=f"white: speed = 1e-3 x orifice speed {zone.orifice_speed:.3f} m/s",
+        mirror=True,
+    )
+    return {
+        "orifice_speed": zone.orifice_speed,
+        "threshold": zone.threshold,
+        "area_one_corner_m2": zone.area,
+        "floor_extent_m": zone.floor_extent,
+        "wall_extent_m": zone.wall_extent,
+        "sampling_spacing_m": zone.spacing,
+        "fraction_of_silo_area": 2 * zone.area / (g.width * DEAD_ZONE_HEIGHT),
+    }
 
 
-def study_janssen(rows: list[dict[str, Any]], runs: Path, docs: Path,
-                  case: Case) -> dict[str, Any]:
+def study_janssen(rows: list[dict[str, Any]], runs: Path, docs: Path, case: Case) -> dict[str, Any]:
     """Wall normal stress of the tallest converged silo against Janssen's sigma_n(z), K fitted where
     the floor does not reach (y >= W), with the wall's tan(delta) and with the friction
     the wall actually mobilises there (mean tau/sigma_n: the wall may stick)."""
@@ -310,76 +393,120 @@ def study_janssen(rows: list[dict[str, Any]], runs: Path, docs: Path,
     tan_delta, q = case.walls.tan_delta, case.top.surcharge
     fitted = (y >= g.width) & (depth > 0)
     mobilised = float(np.mean(wall["friction"][fitted]))
-    fits = {label: fit_janssen(depth[fitted], wall["sigma_n"][fitted], rho_b, gm, b, mu, q)
-            for label, mu in (("tan_delta", tan_delta), ("mobilised", mobilised))}
-    curves = {label: janssen_wall_stress(depth, f.K, rho_b, gm, b, f.tan_delta, q)
-              for label, f in fits.items()}
-    write_csv(docs / "janssen.csv", {
-        "y_m": y, "depth_m": depth, "wall_normal_stress_Pa": wall["sigma_n"],
-        "wall_pressure_Pa": wall["pressure"], "wall_shear_stress_Pa": wall["tau"],
-        "mobilised_friction": wall["friction"],
-        "janssen_tan_delta_Pa": curves["tan_delta"], "janssen_mobilised_Pa": curves["mobilised"]})
+    fits = {
+        label: fit_janssen(depth[fitted], wall["sigma_n"][fitted], rho_b, gm, b, mu, q)
+        for label, mu in (("tan_delta", tan_delta), ("mobilised", mobilised))
+    }
+    curves = {
+        label: janssen_wall_stress(depth, f.K, rho_b, gm, b, f.tan_delta, q)
+        for label, f in fits.items()
+    }
+    write_csv(
+        docs / "janssen.csv",
+        {
+            "y_m": y,
+            "depth_m": depth,
+            "wall_normal_stress_Pa": wall["sigma_n"],
+            "wall_pressure_Pa": wall["pressure"],
+            "wall_shear_stress_Pa": wall["tau"],
+            "mobilised_friction": wall["friction"],
+            "janssen_tan_delta_Pa": curves["tan_delta"],
+            "janssen_mobilised_Pa": curves["mobilised"],
+        },
+    )
     figure = Figure(figsize=(10, 5), layout="constrained")
     axes, friction = figure.subplots(1, 2, sharey=True)
     axes.plot(wall["sigma_n"], depth, "-", label="granflow: wall normal stress")
     axes.plot(wall["pressure"], depth, ":", label="granflow: pressure at the wall")
     for label, text in (("tan_delta", "tan delta"), ("mobilised", "mobilised friction")):
         f = fits[label]
-        axes.plot(curves[label], depth, "--",
-                  label=f"Janssen, {text} {f.tan_delta:.3f}: K = {f.K:.3f} (fit, y >= W)")
+        axes.plot(
+            curves[label],
+            depth,
+            "--",
+            label=f"Janssen, {text} {f.tan_delta:.3f}: K = {f.K:.3f} (fit, y >= W)",
+        )
     axes.axhline(height - g.width, color="grey", linestyle=":")
     axes.invert_yaxis()
     axes.set(xlabel="normal stress on the wall [Pa]", ylabel="depth below the top z [m]")
     axes.legend(fontsize=8)
     friction.plot(wall["friction"], depth, "-", label="tau_w / sigma_n")
     friction.axvline(tan_delta, color="k", linestyle="--", label="tan delta")
-    friction.axvline(case.material.rheology.build().G_jammed, color="grey", linestyle=":",
-                     label="mu_s")
+    friction.axvline(
+        case.material.rheology.build().G_jammed, color="grey", linestyle=":", label="mu_s"
+    )
     friction.set(xlabel="mobilised wall friction", xlim=(0, 1.2 * tan_delta))
     friction.legend(fontsize=8)
     _save(figure, docs / "janssen.png")
-    return {"height_m": height, "fit_range_y_m": [g.width, height], "rho_b": rho_b,
-            "wall_tan_delta": tan_delta, "mobilised_friction": mobilised,
-            **{label: {"K": f.K, "rms": f.rms, "length_m": f.length,
-                       "saturated_Pa": f.saturated} for label, f in fits.items()}}
+    return {
+        "height_m": height,
+        "fit_range_y_m": [g.width, height],
+        "rho_b": rho_b,
+        "wall_tan_delta": tan_delta,
+        "mobilised_friction": mobilised,
+        **{
+            label: {"K": f.K, "rms": f.rms, "length_m": f.length, "saturated_Pa": f.saturated}
+            for label, f in fits.items()
+        },
+    }
 
 
 def study_mesh(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
     base = variant(SILO, False, geometry={"height": 0.1})
-    cases = [sweep(base, SILO, ("mesh.cell_size", (cell,)), ("mesh.wall_cell_size", (wall,)))[0]
-             for cell, wall in MESHES]
+    cases = [
+        sweep(base, SILO, ("mesh.cell_size", (cell,)), ("mesh.wall_cell_size", (wall,)))[0]
+        for cell, wall in MESHES
+    ]
     rows = series("mesh", cases, runs, rerun)
     W, dofs = column(rows, "mass_flow_rate"), column(rows, "dofs")
     change = np.abs(np.diff(W)) / W[1:]
-    write_csv(docs / "mesh.csv", {
-        "cell_size_m": column(rows, "mesh.cell_size"),
-        "wall_cell_size_m": column(rows, "mesh.wall_cell_size"), "dofs": dofs,
-        "mass_flow_rate_kg_per_m_s": W,
-        "change_from_previous": np.concatenate([[math.nan], change]),
-        "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
-        "newton_iterations": column(rows, "newton_iterations"),
-        "wall_time_s": column(rows, "wall_time_s")})
+    write_csv(
+        docs / "mesh.csv",
+        {
+            "cell_size_m": column(rows, "mesh.cell_size"),
+            "wall_cell_size_m": column(rows, "mesh.wall_cell_size"),
+            "dofs": dofs,
+            "mass_flow_rate_kg_per_m_s": W,
+            "change_from_previous": np.concatenate([[math.nan], change]),
+            "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
+            "newton_iterations": column(rows, "newton_iterations"),
+            "wall_time_s": column(rows, "wall_time_s"),
+        },
+    )
     figure, axes = _axes()
     axes.semilogx(dofs, W, "o-")
     axes.set(xlabel="unknowns", ylabel="discharge rate W [kg/(m s)]")
     _save(figure, docs / "mesh.png")
-    return {"dofs": dofs.tolist(), "mass_flow_rate": W.tolist(),
-            "change_between_finest": float(change[-1]), **run_summary(rows)}
+    return {
+        "dofs": dofs.tolist(),
+        "mass_flow_rate": W.tolist(),
+        "change_between_finest": float(change[-1]),
+        **run_summary(rows),
+    }
 
 
 def study_hopper(runs: Path, docs: Path, rerun: bool) -> dict[str, Any]:
     cases = sweep(variant(HOPPER, False), HOPPER, ("geometry.half_angle_deg", HALF_ANGLES))
     rows = series("hopper", cases, runs, rerun)
     angle, W = column(rows, "geometry.half_angle_deg"), column(rows, "mass_flow_rate")
-    write_csv(docs / "hopper.csv", {
-        "half_angle_deg": angle, "mass_flow_rate_kg_per_m_s": W,
-        "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
-        "dofs": column(rows, "dofs"), "newton_iterations": column(rows, "newton_iterations"),
-        "wall_time_s": column(rows, "wall_time_s")})
+    write_csv(
+        docs / "hopper.csv",
+        {
+            "half_angle_deg": angle,
+            "mass_flow_rate_kg_per_m_s": W,
+            "mass_balance_relative_error": column(rows, "mass_balance_relative_error"),
+            "dofs": column(rows, "dofs"),
+            "newton_iterations": column(rows, "newton_iterations"),
+            "wall_time_s": column(rows, "wall_time_s"),
+        },
+    )
     figure, axes = _axes()
     axes.plot(angle, W, "o-")
-    axes.set(xlabel="wall half angle from the vertical [deg]",
-             ylabel="discharge rate W [kg/(m s)]", ylim=(0, 1.15 * W.max()))
+    axes.set(
+        xlabel="wall half angle from the vertical [deg]",
+        ylabel="discharge rate W [kg/(m s)]",
+        ylim=(0, 1.15 * W.max()),
+    )
     _save(figure, docs / "hopper.png")
     return {"half_angle_deg": angle.tolist(), "mass_flow_rate": W.tolist(), **run_summary(rows)}
 
@@ -401,26 +528,37 @@ def readme(results: dict[str, Any]) -> str:
     bev_rows = "\n".join(
         f"| {D * 1e3:g} | {W:.3f} | "
         + (f"{fine_rate[D]:.3f} | {diff[D]:+.2%} |" if D in diff else "- | - |")
-        for D, W in zip(b["orifice_width_m"], b["mass_flow_rate"]))
+        for D, W in zip(b["orifice_width_m"], b["mass_flow_rate"])
+    )
     worst_D = max(diff, key=lambda D: abs(diff[D]))
     worst_diff = abs(diff[worst_D])
 
     def fit_row(label: str, r: dict[str, Any], widths: list[float]) -> str:
         bev, free = r["beverloo"], r["free_power_law"]
-        return (f"| {label} | {', '.join(f'{D * 1e3:g}' for D in widths)} | "
-                f"{bev['C']:.3f} | {bev['k']:.2f} | {bev['rms']:.2%} | **{free['n']:.3f}** | "
-                f"{free['k']:.2f} | {free['rms']:.2%} | {r['pure_power_law_n']:.3f} |")
+        return (
+            f"| {label} | {', '.join(f'{D * 1e3:g}' for D in widths)} | "
+            f"{bev['C']:.3f} | {bev['k']:.2f} | {bev['rms']:.2%} | **{free['n']:.3f}** | "
+            f"{free['k']:.2f} | {free['rms']:.2%} | {r['pure_power_law_n']:.3f} |"
+        )
 
-    fit_rows = "\n".join([fit_row("case mesh", b, b["orifice_width_m"]),
-                          fit_row("case mesh, fine series' widths", same,
-                                  cmp["orifice_width_m"]),
-                          fit_row("finest mesh", f, f["orifice_width_m"])])
+    fit_rows = "\n".join(
+        [
+            fit_row("case mesh", b, b["orifice_width_m"]),
+            fit_row("case mesh, fine series' widths", same, cmp["orifice_width_m"]),
+            fit_row("finest mesh", f, f["orifice_width_m"]),
+        ]
+    )
     verdict = "inside" if abs(f["free_power_law"]["n"] - 1.5) <= 0.1 else "outside"
     failed_fine = FAILED.get("beverloo_fine", []) + FAILED.get("beverloo_fine_retry", [])
-    fine_failed = ("Finest-mesh runs that did not converge (left out): "
-                   + "; ".join(failed_fine) + ". Widths in beverloo_fine_retry ran with "
-                   + ", ".join(f"{key} = {values[0]:g}" for key, values in PATIENT)
-                   + " (the same final regularization)." if failed_fine else "")
+    fine_failed = (
+        "Finest-mesh runs that did not converge (left out): "
+        + "; ".join(failed_fine)
+        + ". Widths in beverloo_fine_retry ran with "
+        + ", ".join(f"{key} = {values[0]:g}" for key, values in PATIENT)
+        + " (the same final regularization)."
+        if failed_fine
+        else ""
+    )
     heights = ", ".join(f"{H:g}" for H in h["fill_height_m"])
     h_rates = ", ".join(f"{W:.3f}" for W in h["mass_flow_rate"])
     m_rows = "\n".join(f"| {dofs} | {W:.4f} |" for dofs, W in zip(m["dofs"], m["mass_flow_rate"]))
@@ -553,10 +691,15 @@ cases/hopper.yaml (outlet 20 mm, bin 0.1 m, H = 0.2 m, Coulomb walls 25 deg): ha
 """
     failed = [f"{name}: {', '.join(runs)}" for name, runs in FAILED.items() if runs]
     if failed:
-        text += ("\n## Runs that did not converge or were rejected\n\nA width that failed in a "
-                 "Beverloo series ran again in its `_retry` series; the fits hold the widths "
-                 "where either converged.\n\n") + "\n".join(
-            f"- {line}" for line in failed) + "\n"
+        text += (
+            (
+                "\n## Runs that did not converge or were rejected\n\nA width that failed in a "
+                "Beverloo series ran again in its `_retry` series; the fits hold the widths "
+                "where either converged.\n\n"
+            )
+            + "\n".join(f"- {line}" for line in failed)
+            + "\n"
+        )
     cost = sum(results[k]["wall_time_s"] for k in results)
     text += f"""
 ## Cost
@@ -567,32 +710,44 @@ cases/hopper.yaml (outlet 20 mm, bin 0.1 m, H = 0.2 m, Coulomb walls 25 deg): ha
     return text
 
 
-STUDIES = {"beverloo": study_beverloo, "height": study_height, "mesh": study_mesh,
-           "hopper": study_hopper, "beverloo_fine": study_beverloo_fine}
+STUDIES = {
+    "beverloo": study_beverloo,
+    "height": study_height,
+    "mesh": study_mesh,
+    "hopper": study_hopper,
+    "beverloo_fine": study_beverloo_fine,
+}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=Path, default=ROOT / "results" / "silo_study")
     parser.add_argument("--docs", type=Path, default=ROOT / "docs" / "silo")
-    parser.add_argument("--only", default=",".join(STUDIES),
-                        help="series to (re)run, comma separated ('' for none); the others are "
-                        "re-analysed from their run folders if they have one")
+    parser.add_argument(
+        "--only",
+        default=",".join(STUDIES),
+        help="series to (re)run, comma separated ('' for none); the others are "
+        "re-analysed from their run folders if they have one",
+    )
     args = parser.parse_args(argv)
     rerun = set(filter(None, args.only.split(",")))
     if unknown := rerun - set(STUDIES):
         parser.error(f"--only: unknown series {sorted(unknown)}")
     args.docs.mkdir(parents=True, exist_ok=True)
-    results = {name: study(args.runs, args.docs, name in rerun) for name, study in STUDIES.items()
-               if name in rerun or (args.runs / name / SWEEP_CSV).is_file()}
+    results = {
+        name: study(args.runs, args.docs, name in rerun)
+        for name, study in STUDIES.items()
+        if name in rerun or (args.runs / name / SWEEP_CSV).is_file()
+    }
     if set(results) != set(STUDIES):
         print(f"not run yet: {sorted(set(STUDIES) - set(results))}; no README written")
         return 0
-    plot_beverloo({"case mesh": results["beverloo"], "finest mesh": results["beverloo_fine"]},
-                  args.docs / "beverloo.png")
+    plot_beverloo(
+        {"case mesh": results["beverloo"], "finest mesh": results["beverloo_fine"]},
+        args.docs / "beverloo.png",
+    )
     text = readme(results)
-    results["beverloo_comparison"] = compare_beverloo(results["beverloo"],
-                                                      results["beverloo_fine"])
+    results["beverloo_comparison"] = compare_beverloo(results["beverloo"], results["beverloo_fine"])
     (args.docs / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (args.docs / "README.md").write_text(text)
     return 0

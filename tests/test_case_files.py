@@ -1,4 +1,5 @@
-"""Case files: the malformed ones are rejected (exit 2, one line naming the key), the shipped ones pass."""
+"""Case files: the malformed ones are rejected (exit 2, one line naming the key), the
+shipped ones pass."""
 
 from __future__ import annotations
 
@@ -13,8 +14,13 @@ INVALID = sorted((ROOT / "tests" / "invalid_cases").glob("*.yaml"))
 
 
 def granflow(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "solver.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "solver.cli", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def expected_key(path: Path) -> str:
@@ -34,18 +40,22 @@ def test_malformed_case_rejected(path: Path):
     assert "Traceback" not in result.stderr + result.stdout
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert lines and all(line.startswith("error ") for line in lines)
-    assert any(str(path.relative_to(ROOT)) in line and expected_key(path) in line for line in lines), \
-        lines
+    assert any(
+        str(path.relative_to(ROOT)) in line and expected_key(path) in line for line in lines
+    ), lines
 
 
 def test_several_problems_one_line_each(tmp_path: Path):
     case = tmp_path / "two.yaml"
-    case.write_text("name: two\ngeometry: {kind: chute, width: -1, length: 0.02}\n"
-                    "walls: {friction_angle_deg: 25}\nflow: {mass_flow_rate: -1}\nextra: 1\n")
+    case.write_text(
+        "name: two\ngeometry: {kind: chute, width: -1, length: 0.02}\n"
+        "walls: {friction_angle_deg: 25}\nflow: {mass_flow_rate: -1}\nextra: 1\n"
+    )
     lines = granflow("validate", str(case)).stderr.strip().splitlines()
     assert len(lines) == 3
     assert {"geometry.width", "flow.mass_flow_rate", "extra"} == {
-        line.split(": ")[1] for line in lines}
+        line.split(": ")[1] for line in lines
+    }
 
 
 def test_missing_file_and_run_of_invalid_case(tmp_path: Path):
@@ -57,12 +67,17 @@ def test_missing_file_and_run_of_invalid_case(tmp_path: Path):
 
 def test_sliding_plug_is_a_warning(tmp_path: Path):
     case = tmp_path / "plug.yaml"
-    case.write_text("name: plug\ngeometry: {kind: chute, width: 0.05, length: 0.02}\n"
-                    "walls: {friction_angle_deg: 20.0}\nflow: {mass_flow_rate: 20}\n")
+    case.write_text(
+        "name: plug\ngeometry: {kind: chute, width: 0.05, length: 0.02}\n"
+        "walls: {friction_angle_deg: 20.0}\nflow: {mass_flow_rate: 20}\n"
+    )
     result = granflow("validate", str(case))
     assert result.returncode == 0
-    assert "warning" in result.stderr and "walls.friction_angle_deg" in result.stderr \
+    assert (
+        "warning" in result.stderr
+        and "walls.friction_angle_deg" in result.stderr
         and "plug" in result.stderr
+    )
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "cases").glob("*.yaml")), ids=lambda p: p.stem)
@@ -76,11 +91,13 @@ def test_custom_rheology_equals_preset(tmp_path: Path):
     from solver.case import load_case
 
     case = tmp_path / "custom.yaml"
-    case.write_text("name: c\ngeometry: {kind: chute, width: 0.05, length: 0.02}\n"
-                    "walls: {friction_angle_deg: 25}\nflow: {mass_flow_rate: 20}\n"
-                    "material: {rheology: {model: custom, F: '(phi_max - phi)/(phi_max - phi_min)',"
-                    " G: 'mu_s + (mu_2 - mu_s)/(I0/phit + 1)',"
-                    " F_inverse: 'phi_max - I*(phi_max - phi_min)'}}\n")
+    case.write_text(
+        "name: c\ngeometry: {kind: chute, width: 0.05, length: 0.02}\n"
+        "walls: {friction_angle_deg: 25}\nflow: {mass_flow_rate: 20}\n"
+        "material: {rheology: {model: custom, F: '(phi_max - phi)/(phi_max - phi_min)',"
+        " G: 'mu_s + (mu_2 - mu_s)/(I0/phit + 1)',"
+        " F_inverse: 'phi_max - I*(phi_max - phi_min)'}}\n"
+    )
     custom = load_case(case).material.rheology.build()
     preset = load_case(ROOT / "cases" / "chute_fully_developed.yaml").material.rheology.build()
     import numpy as np

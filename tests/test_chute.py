@@ -33,13 +33,15 @@ def chute_case(width: float, angle: float, flow_factor: float, name: str) -> Cas
     base = load_case(DEFAULT)
     b = 0.5 * width
     rheology = base.material.rheology.build()
-    threshold = threshold_mass_flow_rate(rheology, 1e-3, 2500.0, 9.81, b, math.tan(math.radians(angle)))
+    threshold = threshold_mass_flow_rate(
+        rheology, 1e-3, 2500.0, 9.81, b, math.tan(math.radians(angle))
+    )
     data = base.model_dump(mode="json")
     data["name"] = name
     data["geometry"]["width"] = width
     data["walls"]["friction_angle_deg"] = angle
     data["flow"]["mass_flow_rate"] = flow_factor * threshold
-    data["output"]["pictures"] = False        # fields.png: tests/test_pictures.py
+    data["output"]["pictures"] = False  # fields.png: tests/test_pictures.py
     data["output"]["profiles"] = [
         {"name": "mid", "start": [0.0, 0.01], "end": [b, 0.01], "points": 401},
         {"name": "low", "start": [0.0, 0.004], "end": [b, 0.004], "points": 401},
@@ -48,9 +50,15 @@ def chute_case(width: float, angle: float, flow_factor: float, name: str) -> Cas
 
 
 def reference_of(case: Case):
-    return exact_chute(case.material.rheology.build(), grain_diameter=1e-3, grain_density=2500.0,
-                       gravity=9.81, half_width=0.5 * case.geometry.width,
-                       tan_delta=case.walls.tan_delta, mass_flow_rate=case.flow.mass_flow_rate)
+    return exact_chute(
+        case.material.rheology.build(),
+        grain_diameter=1e-3,
+        grain_density=2500.0,
+        gravity=9.81,
+        half_width=0.5 * case.geometry.width,
+        tan_delta=case.walls.tan_delta,
+        mass_flow_rate=case.flow.mass_flow_rate,
+    )
 
 
 def l2(f: np.ndarray, x: np.ndarray) -> float:
@@ -121,7 +129,7 @@ def test_mass_balance_and_no_penetration(runs, name):
 def test_vtk_carries_every_field_with_solver_values(runs):
     """solution.pvd read back by pyvista equals what the solver sampled into the CSV."""
     case, _, out = runs["W50d_25deg_slip"]
-    assert not (out / "fields.png").exists()           # output.pictures: false
+    assert not (out / "fields.png").exists()  # output.pictures: false
     b = 0.5 * case.geometry.width
     from_vtk = sample_line(out, (0.0, 0.01), (b, 0.01), 401)
     from_solver = read_profile(out / "profile_mid.csv")
@@ -133,12 +141,21 @@ def test_vtk_carries_every_field_with_solver_values(runs):
     off_line = np.abs(from_solver["x"] - yield_line) > 1e-2 * case.mesh.wall_cell_size
     from_vtk = {k: v[off_line] for k, v in from_vtk.items()}
     from_solver = {k: v[off_line] for k, v in from_solver.items()}
-    for name in ("u_x", "u_y", "pressure", "solid_fraction", "inertial_number", "shear_rate",
-                 "viscosity", "friction"):
+    for name in (
+        "u_x",
+        "u_y",
+        "pressure",
+        "solid_fraction",
+        "inertial_number",
+        "shear_rate",
+        "viscosity",
+        "friction",
+    ):
         scale = speed if name.startswith("u_") else np.max(np.abs(from_solver[name]))
         # (VTK's probe interpolates the P2 cells itself: equal to ~1e-6 on mesh lines)
-        np.testing.assert_allclose(from_vtk[name], from_solver[name], atol=1e-5 * scale,
-                                   err_msg=name)
+        np.testing.assert_allclose(
+            from_vtk[name], from_solver[name], atol=1e-5 * scale, err_msg=name
+        )
         assert np.median(np.abs(from_vtk[name] - from_solver[name])) <= 1e-9 * scale
 
 
@@ -154,19 +171,36 @@ def test_paraview_opens_solution(runs):
         "info = r.GetDataInformation().DataInformation\n"
         "pd = r.PointData\n"
         "print(json.dumps({k: list(pd[k].GetRange(-1 if pd[k].GetNumberOfComponents() > 1 "
-        "else 0)) for k in pd.keys()}))\n")
-    result = subprocess.run(["pvpython", "--force-offscreen-rendering", "-c", script],
-                            capture_output=True, text=True, timeout=300)
+        "else 0)) for k in pd.keys()}))\n"
+    )
+    result = subprocess.run(
+        ["pvpython", "--force-offscreen-rendering", "-c", script],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     ranges = json.loads(result.stdout.strip().splitlines()[-1])
-    grid = read_solution(out)       # pyvista's reading of the same files
-    for name in ("velocity", "pressure", "solid_fraction", "inertial_number", "shear_rate",
-                 "viscosity", "friction"):
+    grid = read_solution(out)  # pyvista's reading of the same files
+    for name in (
+        "velocity",
+        "pressure",
+        "solid_fraction",
+        "inertial_number",
+        "shear_rate",
+        "viscosity",
+        "friction",
+    ):
         assert name in ranges, ranges.keys()
         values = np.asarray(grid.point_data[name])
         values = np.linalg.norm(values, axis=1) if values.ndim > 1 else values
-        np.testing.assert_allclose(ranges[name], [values.min(), values.max()], rtol=1e-6,
-                                   atol=1e-12 * np.abs(values).max(), err_msg=name)
+        np.testing.assert_allclose(
+            ranges[name],
+            [values.min(), values.max()],
+            rtol=1e-6,
+            atol=1e-12 * np.abs(values).max(),
+            err_msg=name,
+        )
     assert ranges["pressure"][0] == pytest.approx(reference_of(case).pressure, rel=5e-3)
 
 
@@ -176,9 +210,24 @@ def test_two_ranks_equal_one(runs, tmp_path):
     case_file = tmp_path / "case.yaml"
     case_file.write_text(json.dumps(case.model_dump(mode="json")))
     mpirun = Path(sys.executable).parent / "mpirun"
-    result = subprocess.run([str(mpirun), "-n", "2", sys.executable, "-m", "solver.cli", "run",
-                             str(case_file), "--out", str(tmp_path / "par")],
-                            capture_output=True, text=True, timeout=900, cwd=ROOT)
+    result = subprocess.run(
+        [
+            str(mpirun),
+            "-n",
+            "2",
+            sys.executable,
+            "-m",
+            "solver.cli",
+            "run",
+            str(case_file),
+            "--out",
+            str(tmp_path / "par"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        cwd=ROOT,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     parallel = json.loads((tmp_path / "par" / "summary.json").read_text())
     assert parallel["ranks"] == 2 and parallel["dofs"] == summary["dofs"]
@@ -187,11 +236,17 @@ def test_two_ranks_equal_one(runs, tmp_path):
     parallel_profile = read_profile(tmp_path / "par" / "profile_mid.csv")
     for name in ("u_x", "u_y", "pressure"):
         scale = np.max(np.abs(serial_profile["u_y" if name == "u_x" else name]))
-        np.testing.assert_allclose(parallel_profile[name], serial_profile[name],
-                                   atol=1e-8 * scale, err_msg=name)
+        np.testing.assert_allclose(
+            parallel_profile[name], serial_profile[name], atol=1e-8 * scale, err_msg=name
+        )
     # phi = F^-1(I(grad u, p)) is discontinuous across cells; at P2 nodes on the yield
     # line its output value depends on which cell a rank evaluates it in (measured 8e-6)
-    np.testing.assert_allclose(parallel_profile["solid_fraction"], serial_profile["solid_fraction"],
-                               rtol=1e-4)
+    np.testing.assert_allclose(
+        parallel_profile["solid_fraction"], serial_profile["solid_fraction"], rtol=1e-4
+    )
     assert sorted(p.name for p in (tmp_path / "par").glob("solution*")) == [
-        "solution.pvd", "solution000000.pvtu", "solution_p0_000000.vtu", "solution_p1_000000.vtu"]
+        "solution.pvd",
+        "solution000000.pvtu",
+        "solution_p0_000000.vtu",
+        "solution_p1_000000.vtu",
+    ]

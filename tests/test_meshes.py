@@ -28,15 +28,31 @@ COMM = MPI.COMM_WORLD
 # Small versions of the typical cases (a few thousand cells at most).
 CHUTE = dict(width=0.05, length=0.012, cell_size=2e-3, wall_cell_size=5e-4)
 SILO = dict(width=0.1, height=0.1, orifice_width=0.02, cell_size=5e-3, wall_cell_size=1.5e-3)
-HOPPER = dict(width=0.1, height=0.12, outlet_width=0.02, half_angle_deg=30.0, cell_size=5e-3, wall_cell_size=1.5e-3)
+HOPPER = dict(
+    width=0.1,
+    height=0.12,
+    outlet_width=0.02,
+    half_angle_deg=30.0,
+    cell_size=5e-3,
+    wall_cell_size=1.5e-3,
+)
 # The structured chute of the solver verification, shortened (W = 0.05, cell 1e-3, wall 2.5e-4).
-STRUCTURED = dict(width=0.05, length=0.004, cell_size=1e-3, wall_cell_size=2.5e-4, structured=True,
-                  refinement_width=0.008, aligned_distances=[0.00456])
+STRUCTURED = dict(
+    width=0.05,
+    length=0.004,
+    cell_size=1e-3,
+    wall_cell_size=2.5e-4,
+    structured=True,
+    refinement_width=0.008,
+    aligned_distances=[0.00456],
+)
 
 
 def build(kind: str, symmetry: bool, **kw) -> meshes.DomainMesh:
     args = {"chute": CHUTE, "structured": STRUCTURED, "silo": SILO, "hopper": HOPPER}[kind]
-    return getattr(meshes, "chute" if kind == "structured" else kind)(COMM, symmetry=symmetry, **(args | kw))
+    return getattr(meshes, "chute" if kind == "structured" else kind)(
+        COMM, symmetry=symmetry, **(args | kw)
+    )
 
 
 def exact(kind: str, symmetry: bool) -> tuple[dict[str, float], float]:
@@ -49,7 +65,12 @@ def exact(kind: str, symmetry: bool) -> tuple[dict[str, float], float]:
         area, height = f * w * l, l
     elif kind == "silo":
         w, h, d = SILO["width"], SILO["height"], SILO["orifice_width"]
-        lengths = {"wall": h * (1 if symmetry else 2), "floor": f * (w - d), "orifice": f * d, "top": f * w}
+        lengths = {
+            "wall": h * (1 if symmetry else 2),
+            "floor": f * (w - d),
+            "orifice": f * d,
+            "top": f * w,
+        }
         area, height = f * w * h, h
     else:
         w, h, d, a = (HOPPER[k] for k in ("width", "height", "outlet_width", "half_angle_deg"))
@@ -76,7 +97,9 @@ def cell_data(dm: meshes.DomainMesh) -> tuple[np.ndarray, np.ndarray]:
     """Diameters and midpoints of all owned cells, gathered on every rank."""
     n = dm.mesh.topology.index_map(2).size_local
     cells = np.arange(n, dtype=np.int32)
-    return gather(dm.mesh.h(2, cells)), gather(dolfinx.mesh.compute_midpoints(dm.mesh, 2, cells)[:, :2])
+    return gather(dm.mesh.h(2, cells)), gather(
+        dolfinx.mesh.compute_midpoints(dm.mesh, 2, cells)[:, :2]
+    )
 
 
 CASES = [(k, s) for k in ("chute", "structured", "silo", "hopper") for s in (True, False)]
@@ -120,8 +143,16 @@ def test_full_domain_is_mirror_symmetric(kind):
 def test_chute_is_invariant_along_y():
     dm = build("chute", True)
     x = dm.mesh.geometry.x
-    xin = np.sort(gather(x[np.unique(dolfinx.mesh.entities_to_geometry(dm.mesh, 1, dm.facets("inlet")))][:, 0]))
-    xout = np.sort(gather(x[np.unique(dolfinx.mesh.entities_to_geometry(dm.mesh, 1, dm.facets("outlet")))][:, 0]))
+    xin = np.sort(
+        gather(
+            x[np.unique(dolfinx.mesh.entities_to_geometry(dm.mesh, 1, dm.facets("inlet")))][:, 0]
+        )
+    )
+    xout = np.sort(
+        gather(
+            x[np.unique(dolfinx.mesh.entities_to_geometry(dm.mesh, 1, dm.facets("outlet")))][:, 0]
+        )
+    )
     assert np.allclose(np.unique(xin), np.unique(xout), rtol=0, atol=1e-12 * CHUTE["width"])
     # the cells, shifted by one tile, land on cells
     h, mid = cell_data(dm)
@@ -146,7 +177,9 @@ def test_chute_wall_refinement():
 
 def test_chute_refinement_width_and_aligned_lines_unstructured():
     w, cell, fine, a, length = 2.5e-4, 1e-3, 3e-3, 0.0071, 0.004
-    dm = meshes.chute(COMM, 0.05, length, cell, w, True, refinement_width=fine, aligned_distances=[a])
+    dm = meshes.chute(
+        COMM, 0.05, length, cell, w, True, refinement_width=fine, aligned_distances=[a]
+    )
     h, mid = cell_data(dm)
     dist = 0.025 - mid[:, 0]
     near = h[dist < fine]
@@ -202,7 +235,13 @@ def test_graded_nodes_edge_cases():
     b, cell, w = 0.025, 1e-3, 2.5e-4
     # aligned distances closer than a cell to the wall, the centre line or each other: a
     # node is inserted, the neighbouring cells keep their widths
-    for aligned in ([1e-5], [b - 1e-5], [0.00456, 0.00458], [0.012, 0.0121, 0.0122], [0.0, b, 0.003]):
+    for aligned in (
+        [1e-5],
+        [b - 1e-5],
+        [0.00456, 0.00458],
+        [0.012, 0.0121, 0.0122],
+        [0.0, b, 0.003],
+    ):
         d = wall_graded_nodes(b, cell, w, 0.008, aligned)
         assert d[0] == 0.0 and d[-1] == b and np.all(np.diff(d) > 0)
         for a in aligned:
@@ -225,7 +264,9 @@ def cell_angles(dm: meshes.DomainMesh) -> tuple[np.ndarray, list[np.ndarray]]:
     angles = []
     for i in range(3):
         e1, e2 = p[:, (i + 1) % 3] - p[:, i], p[:, (i + 2) % 3] - p[:, i]
-        cos = np.einsum("ij,ij->i", e1, e2) / np.linalg.norm(e1, axis=1) / np.linalg.norm(e2, axis=1)
+        cos = (
+            np.einsum("ij,ij->i", e1, e2) / np.linalg.norm(e1, axis=1) / np.linalg.norm(e2, axis=1)
+        )
         angles.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
     return p, angles
 
@@ -236,7 +277,9 @@ def test_structured_chute_cells():
     # default rows (cell_size): no triangle thinner than its wall-cell rectangle
     _, angles = cell_angles(build("structured", False))
     smallest = math.degrees(math.atan(w / cell))
-    assert COMM.allreduce(float(np.min(angles)), op=MPI.MIN) > math.degrees(math.atan(0.85 * w / cell))
+    assert COMM.allreduce(float(np.min(angles)), op=MPI.MIN) > math.degrees(
+        math.atan(0.85 * w / cell)
+    )
     assert COMM.allreduce(float(np.min(angles)), op=MPI.MIN) < smallest + 1e-6
     # rows of 2 wall cells: every angle above 20 deg (the aligned line moved no node by much)
     dm = build("structured", False, tile_height=2 * w)
@@ -273,7 +316,9 @@ def test_wall_and_edge_refinement(kind):
     half_d = 0.5 * (p["orifice_width"] if kind == "silo" else p["outlet_width"])
     height = p["height"]
     # vertical side wall, away from the bottom and the top
-    side = (p["width"] / 2 - mid[:, 0] < w) & (mid[:, 1] > 0.3 * height) & (mid[:, 1] < 0.7 * height)
+    side = (
+        (p["width"] / 2 - mid[:, 0] < w) & (mid[:, 1] > 0.3 * height) & (mid[:, 1] < 0.7 * height)
+    )
     assert side.sum() > 10
     assert w / 1.5 < h[side].min() and np.median(h[side]) < 1.5 * w
     # bulk, far from everything
@@ -306,10 +351,19 @@ def test_from_msh_round_trip(tmp_path):
     assert read.area() == pytest.approx(built.area(), rel=1e-12)
     # merging groups into one granflow name, and a group given by its tag
     merged = meshes.from_msh(
-        COMM, path, {"wall": ["wall", "floor"], "outlet": "orifice", "top": [meshes.BOUNDARY_IDS["top"]], "symmetry": ["symmetry"]}
+        COMM,
+        path,
+        {
+            "wall": ["wall", "floor"],
+            "outlet": "orifice",
+            "top": [meshes.BOUNDARY_IDS["top"]],
+            "symmetry": ["symmetry"],
+        },
     )
     assert set(merged.boundaries) == {"wall", "outlet", "top", "symmetry"}
-    assert integrate(merged, merged.ds("wall")) == pytest.approx(built.length("wall") + built.length("floor"), rel=1e-12)
+    assert integrate(merged, merged.ds("wall")) == pytest.approx(
+        built.length("wall") + built.length("floor"), rel=1e-12
+    )
     assert merged.length("outlet") == pytest.approx(built.length("orifice"), rel=1e-12)
 
 
@@ -317,7 +371,9 @@ def test_from_msh_round_trip(tmp_path):
 def test_from_msh_errors(tmp_path):
     path = COMM.bcast(str(tmp_path / "chute.msh"), root=0)
     build("chute", True, msh_path=path)
-    with pytest.raises(ValueError, match=r"no physical group 'walls'.*'wall' \(curve group 1\).*'inlet'"):
+    with pytest.raises(
+        ValueError, match=r"no physical group 'walls'.*'wall' \(curve group 1\).*'inlet'"
+    ):
         meshes.from_msh(COMM, path, {"wall": ["walls"]})
     with pytest.raises(ValueError, match="not a curve group"):
         meshes.from_msh(COMM, path, {"wall": ["domain"]})
@@ -362,8 +418,12 @@ def test_bad_arguments():
         meshes.chute(COMM, 0.05, 0.02, 1e-3, 2.5e-4, True, structured="yes")
     with pytest.raises(ValueError, match="refinement_width must be a positive"):
         meshes.chute(COMM, 0.05, 0.02, 1e-3, 2.5e-4, True, structured=True, refinement_width=0.0)
-    with pytest.raises(ValueError, match=r"aligned distance 0.03 m lies outside the half width \[0, 0.025\]"):
-        meshes.chute(COMM, 0.05, 0.02, 1e-3, 2.5e-4, True, structured=True, aligned_distances=[0.01, 0.03])
+    with pytest.raises(
+        ValueError, match=r"aligned distance 0.03 m lies outside the half width \[0, 0.025\]"
+    ):
+        meshes.chute(
+            COMM, 0.05, 0.02, 1e-3, 2.5e-4, True, structured=True, aligned_distances=[0.01, 0.03]
+        )
     with pytest.raises(ValueError, match="aligned_distances must be a list"):
         meshes.chute(COMM, 0.05, 0.02, 1e-3, 2.5e-4, True, aligned_distances=0.01)
     with pytest.raises(ValueError, match="aligned_distances must hold finite numbers"):
@@ -405,11 +465,18 @@ def test_partitioned(kind):
     assert COMM.allreduce(owned) == dm.num_cells()
     if COMM.size > 1:
         assert min(COMM.allgather(owned)) > 0
-    assert COMM.allgather(sorted(dm.boundaries.items())) == [sorted(dm.boundaries.items())] * COMM.size
+    assert (
+        COMM.allgather(sorted(dm.boundaries.items())) == [sorted(dm.boundaries.items())] * COMM.size
+    )
     if kind == "structured":  # two triangles per rectangle, columns from the graded nodes
         p = STRUCTURED
-        d = wall_graded_nodes(p["width"] / 2, p["cell_size"], p["wall_cell_size"], p["refinement_width"],
-                              p["aligned_distances"])
+        d = wall_graded_nodes(
+            p["width"] / 2,
+            p["cell_size"],
+            p["wall_cell_size"],
+            p["refinement_width"],
+            p["aligned_distances"],
+        )
         rows = round(p["length"] / p["cell_size"])
         assert dm.num_cells() == 2 * 2 * (len(d) - 1) * rows
         xs, _ = structured_columns(dm)

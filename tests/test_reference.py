@@ -51,9 +51,10 @@ def test_closed_form_is_the_generic_quasistatic_solution():
     qs = quasistatic_chute(rheology, 0.025, TAN25)
     y = np.linspace(0, 0.025, 2001)
     phit = (rheology.phi_max - rheology.G_inverse(y / 0.025 * TAN25)) / (
-        rheology.phi_max - rheology.phi_min)
+        rheology.phi_max - rheology.phi_min
+    )
     np.testing.assert_allclose(qs.phit(y), phit, atol=1e-12)
-    F = phit   # F = phit for the preset
+    F = phit  # F = phit for the preset
     tail = np.concatenate([np.cumsum(((F[1:] + F[:-1]) / 2 * np.diff(y))[::-1])[::-1], [0.0]])
     np.testing.assert_allclose(qs.scaled_velocity(y), tail / tail[0], atol=1e-6)
 
@@ -70,16 +71,20 @@ def test_exact_tends_to_closed_form(degrees):
         assert ref.branch == "slip"
         qs = quasistatic_chute(rheology, 0.025, tan_delta)
         phit = (rheology.phi_max - ref.solid_fraction(y)) / spread
-        errors.append(max(np.max(np.abs(ref.scaled_velocity(y) - qs.scaled_velocity(y))),
-                          np.max(np.abs(phit - qs.phit(y)))))
+        errors.append(
+            max(
+                np.max(np.abs(ref.scaled_velocity(y) - qs.scaled_velocity(y))),
+                np.max(np.abs(phit - qs.phit(y))),
+            )
+        )
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < 5e-4
-    assert errors[0] / errors[2] > 50     # first order in phi_max - phi_min
+    assert errors[0] / errors[2] > 50  # first order in phi_max - phi_min
 
 
 def test_exact_satisfies_its_equations():
     """G(phi(y)) = tan(delta) int_0^y phi / int_0^b phi (gtrue) and p from (presb)."""
-    rheology = jop(phi_min=0.3)           # strongly varying phi
+    rheology = jop(phi_min=0.3)  # strongly varying phi
     ref = exact_chute(rheology, tan_delta=TAN25, mass_flow_rate=20.0, **CHUTE)
     y = np.linspace(0, 0.025, 20001)
     phi = ref.solid_fraction(y)
@@ -93,15 +98,18 @@ def test_exact_satisfies_its_equations():
     # EoS: |du/dy| = sqrt(p/rho_p) F(phi)/d
     u = ref.velocity(y)
     smooth = (np.abs(y - ref.yield_distance) > 3e-6) & (y < y[-2])
-    np.testing.assert_allclose(-np.gradient(u, y)[smooth], ref.shear_rate(y)[smooth], rtol=1e-5,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        -np.gradient(u, y)[smooth], ref.shear_rate(y)[smooth], rtol=1e-5, atol=1e-6
+    )
 
 
 def test_slip_branch_profiles_do_not_depend_on_flow_rate():
     rheology = jop()
     y = np.linspace(0, 0.025, 301)
-    refs = [exact_chute(rheology, tan_delta=TAN25, mass_flow_rate=m, **CHUTE)
-            for m in (12.0, 20.0, 60.0)]
+    refs = [
+        exact_chute(rheology, tan_delta=TAN25, mass_flow_rate=m, **CHUTE)
+        for m in (12.0, 20.0, 60.0)
+    ]
     assert all(r.branch == "slip" for r in refs)
     for r in refs[1:]:
         np.testing.assert_allclose(r.scaled_velocity(y), refs[0].scaled_velocity(y), atol=1e-13)
@@ -109,8 +117,15 @@ def test_slip_branch_profiles_do_not_depend_on_flow_rate():
     assert refs[0].slip_velocity < refs[1].slip_velocity < refs[2].slip_velocity
 
 
-@pytest.mark.parametrize("mdot,tan_delta,wall", [(20.0, TAN25, "coulomb"), (60.0, 0.55, "coulomb"),
-                                                 (4.0, TAN25, "coulomb"), (20.0, None, "no-slip")])
+@pytest.mark.parametrize(
+    "mdot,tan_delta,wall",
+    [
+        (20.0, TAN25, "coulomb"),
+        (60.0, 0.55, "coulomb"),
+        (4.0, TAN25, "coulomb"),
+        (20.0, None, "no-slip"),
+    ],
+)
 def test_mass_flow_recomputed_from_profile(mdot, tan_delta, wall):
     ref = exact_chute(jop(), tan_delta=tan_delta, mass_flow_rate=mdot, **CHUTE)
     assert mass_flow_by_quadrature(ref) == pytest.approx(mdot, rel=1e-10)
@@ -132,8 +147,10 @@ def test_branches_meet_continuously_at_threshold():
 def test_stuck_branch_wall_friction_below_coulomb_and_band_narrows():
     rheology = jop()
     threshold = threshold_mass_flow_rate(rheology, tan_delta=TAN25, **CHUTE)
-    refs = [exact_chute(rheology, tan_delta=TAN25, mass_flow_rate=f * threshold, **CHUTE)
-            for f in (0.2, 0.5, 0.9)]
+    refs = [
+        exact_chute(rheology, tan_delta=TAN25, mass_flow_rate=f * threshold, **CHUTE)
+        for f in (0.2, 0.5, 0.9)
+    ]
     assert all(r.branch == "stuck" and r.slip_velocity == 0 for r in refs)
     frictions = [r.wall_friction for r in refs]
     bands = [r.band_width for r in refs]
@@ -147,19 +164,24 @@ def test_sliding_plug_below_mu_s():
     rheology = jop()
     ref = exact_chute(rheology, tan_delta=0.9 * rheology.mu_s, mass_flow_rate=20.0, **CHUTE)
     assert ref.band_width == 0.0
-    np.testing.assert_allclose(ref.velocity(np.linspace(0, 0.025, 5)), 20.0 / (2 * 2500 * 0.6 * 0.025))
+    np.testing.assert_allclose(
+        ref.velocity(np.linspace(0, 0.025, 5)), 20.0 / (2 * 2500 * 0.6 * 0.025)
+    )
 
 
 def _regularised(ref, eps_hat: float):
     """The regularised chute at eps_hat (eps_u_hat = 10 eps_hat, the defaults' ratio)."""
     g, d = CHUTE["gravity"], CHUTE["grain_diameter"]
-    return regularised_chute(ref, eps=eps_hat * math.sqrt(g / d),
-                             eps_u=10 * eps_hat * math.sqrt(g * d),
-                             pressure_floor=1e-2 * CHUTE["grain_density"] * g * d,
-                             inertial_number_cap=1.5)
+    return regularised_chute(
+        ref,
+        eps=eps_hat * math.sqrt(g / d),
+        eps_u=10 * eps_hat * math.sqrt(g * d),
+        pressure_floor=1e-2 * CHUTE["grain_density"] * g * d,
+        inertial_number_cap=1.5,
+    )
 
 
-@pytest.mark.parametrize("factor", [2.0, 0.5])       # slip and stuck branches
+@pytest.mark.parametrize("factor", [2.0, 0.5])  # slip and stuck branches
 def test_regularised_chute_tends_to_exact(factor):
     """As eps -> 0 the regularised chute tends to the exact one, linearly in eps; its flow
     rate (by independent Gauss quadrature) is the imposed one at every eps; the jammed
@@ -179,9 +201,9 @@ def test_regularised_chute_tends_to_exact(factor):
         eps = eps_hat * math.sqrt(CHUTE["gravity"] / CHUTE["grain_diameter"])
         creep = reg.velocity(0.0) - reg.velocity(ref.yield_distance)
         assert creep == pytest.approx(eps * ref.yield_distance, rel=0.05)
-        if ref.branch == "stuck":       # the wall creeps at ~eps_u instead of sticking
+        if ref.branch == "stuck":  # the wall creeps at ~eps_u instead of sticking
             assert 0 < reg.slip_velocity < 10 * (10 * eps_hat * math.sqrt(9.81e-3))
         else:
             assert reg.slip_velocity == pytest.approx(ref.slip_velocity, rel=10 * eps_hat)
     assert errors[-1] < 1e-4
-    assert 7 < errors[0] / errors[1] < 13              # first order in eps
+    assert 7 < errors[0] / errors[1] < 13  # first order in eps

@@ -1,4 +1,5 @@
-"""`granflow reference` writes what a run writes (the output folder: tests/test_output_folder.py)."""
+"""`granflow reference` writes what a run writes (the output folder:
+tests/test_output_folder.py)."""
 
 from __future__ import annotations
 
@@ -12,8 +13,15 @@ from solver.output import read_profile
 
 from test_case_files import granflow
 
-SUMMARY_KEYS = {"status", "newton_iterations", "wall_time_s", "dofs", "ranks", "mass_flow_rate",
-                "parameters"}
+SUMMARY_KEYS = {
+    "status",
+    "newton_iterations",
+    "wall_time_s",
+    "dofs",
+    "ranks",
+    "mass_flow_rate",
+    "parameters",
+}
 
 
 def test_reference_command_writes_summary_and_profile(tmp_path: Path):
@@ -34,7 +42,9 @@ def test_reference_command_writes_summary_and_profile(tmp_path: Path):
 
 def test_reference_refuses_silo(tmp_path: Path):
     case = tmp_path / "silo.yaml"
-    case.write_text("name: s\ngeometry: {kind: silo, width: 0.1, height: 0.2, orifice_width: 0.02}\n"
-                    "walls: {friction_angle_deg: 25}\n")
+    case.write_text(
+        "name: s\ngeometry: {kind: silo, width: 0.1, height: 0.2, orifice_width: 0.02}\n"
+        "walls: {friction_angle_deg: 25}\n"
+    )
     result = granflow("reference", str(case), "--out", str(tmp_path / "o"))
     assert result.returncode == 2 and "geometry.kind" in result.stderr

@@ -30,7 +30,9 @@ def test_time_limit_exit_3(tmp_path: Path):
     out = tmp_path / "out"
     (out).mkdir()
     (out / "profile_mid.csv").write_text("stale result of an earlier run\n")
-    result = granflow("run", str(failing_case(tmp_path, "{time_limit_s: 1.0e-3}")), "--out", str(out))
+    result = granflow(
+        "run", str(failing_case(tmp_path, "{time_limit_s: 1.0e-3}")), "--out", str(out)
+    )
     summary = assert_failed_cleanly(result, out, "time limit")
     assert summary["stage_reached"]["stage"] == 0
 
@@ -38,7 +40,7 @@ def test_time_limit_exit_3(tmp_path: Path):
 def test_no_convergence_exit_3(tmp_path: Path):
     """One Newton iteration per stage and no room to back off: the SNES reason is reported."""
     out = tmp_path / "out"
-    section = ("{newton: {max_iterations: 1}, continuation: {start: 1.0e-6, max_stages: 2}}")
+    section = "{newton: {max_iterations: 1}, continuation: {start: 1.0e-6, max_stages: 2}}"
     result = granflow("run", str(failing_case(tmp_path, section)), "--out", str(out))
     summary = assert_failed_cleanly(result, out, "maximum iterations")
     assert summary["newton"]["stages"] and not summary["newton"]["stages"][-1]["converged"]

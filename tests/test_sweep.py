@@ -46,26 +46,43 @@ def test_setting_parse():
 
 def test_product_order_and_invalid_values():
     case = load_case(CHUTE)
-    cases = sweep_cases(case, "c.yaml", [Setting.parse("walls.friction_angle_deg=24,25"),
-                                         Setting.parse("flow.mass_flow_rate=15,20")])
+    cases = sweep_cases(
+        case,
+        "c.yaml",
+        [
+            Setting.parse("walls.friction_angle_deg=24,25"),
+            Setting.parse("flow.mass_flow_rate=15,20"),
+        ],
+    )
     assert [combo for combo, _ in cases] == [
-        {"walls.friction_angle_deg": a, "flow.mass_flow_rate": m} for a in (24, 25) for m in (15, 20)]
+        {"walls.friction_angle_deg": a, "flow.mass_flow_rate": m}
+        for a in (24, 25)
+        for m in (15, 20)
+    ]
     assert cases[3][1].walls.friction_angle_deg == 25 and cases[3][1].flow.mass_flow_rate == 20
     with pytest.raises(CaseError) as err:
         sweep_cases(case, "c.yaml", [Setting.parse("walls.friction_angle_deg=25,40,45")])
     assert [p.split(": ")[1] for p in err.value.problems] == [
-        "--set walls.friction_angle_deg=40", "--set walls.friction_angle_deg=45"]
+        "--set walls.friction_angle_deg=40",
+        "--set walls.friction_angle_deg=45",
+    ]
     assert all("walls.friction_angle_deg: tan(delta)" in p for p in err.value.problems)
-    with pytest.raises(CaseError, match="c.yaml: --set mesh.cell_sise=0.001: mesh.cell_sise: "
-                                        "unknown key"):
+    with pytest.raises(
+        CaseError, match="c.yaml: --set mesh.cell_sise=0.001: mesh.cell_sise: unknown key"
+    ):
         sweep_cases(case, "c.yaml", [Setting.parse("mesh.cell_sise=1e-3")])
 
 
-@pytest.mark.parametrize("args, expected", [
-    (["--set", "walls.friction_angle_deg=25,40"],
-     "--set walls.friction_angle_deg=40: walls.friction_angle_deg: tan(delta)"),
-    (["--set", "flow.mass_flow_rate"], "expected key.path=v1,v2"),
-])
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (
+            ["--set", "walls.friction_angle_deg=25,40"],
+            "--set walls.friction_angle_deg=40: walls.friction_angle_deg: tan(delta)",
+        ),
+        (["--set", "flow.mass_flow_rate"], "expected key.path=v1,v2"),
+    ],
+)
 def test_cli_rejects_bad_settings(tmp_path, args, expected):
     result = granflow("sweep", str(CHUTE), *args, "--out", str(tmp_path))
     assert result.returncode == 2
@@ -90,8 +107,9 @@ def test_chute_sweep_one_and_two_ranks(tmp_path):
     imposes its flow rate, and 2 ranks give the serial CSV."""
     case = load_case(CHUTE)
     rheology = case.material.rheology.build()
-    threshold = threshold_mass_flow_rate(rheology, 1e-3, 2500.0, 9.81, 0.025,
-                                         math.tan(math.radians(25.0)))
+    threshold = threshold_mass_flow_rate(
+        rheology, 1e-3, 2500.0, 9.81, 0.025, math.tan(math.radians(25.0))
+    )
     rates = [round(f * threshold, 3) for f in (1.5, 3.0)]
     case_file = coarse_chute(tmp_path)
     setting = "flow.mass_flow_rate=" + ",".join(map(str, rates))
@@ -106,7 +124,9 @@ def test_chute_sweep_one_and_two_ranks(tmp_path):
             assert row["status"] == "converged" and int(row["ranks"]) == ranks
             assert float(row["mass_flow_rate"]) == pytest.approx(rate, rel=1e-8)
             assert float(row["chute_vs_1d.velocity_l2_relative_error"]) < 1e-3
-            assert json.loads((out / row["run"] / "summary.json").read_text())["status"] == "converged"
+            assert (
+                json.loads((out / row["run"] / "summary.json").read_text())["status"] == "converged"
+            )
         assert tables[ranks][1]["warm_start.skipped"] == "the 1D guess is better"
     for serial, parallel in zip(tables[1], tables[2], strict=True):
         for key in ("end_normal_stress", "chute_vs_1d.slip_velocity"):
@@ -121,8 +141,11 @@ def small_silo(surcharge: float) -> Case:
     # to the final eps (no early stop: warm and cold runs then end at the same eps), no
     # error estimate (a second solve)
     data["solver"].update(accuracy=None, error_estimate=False)
-    data["output"] = {"vtk": False, "pictures": False, "profiles": [
-        {"name": "orifice", "start": [0.0, 0.0], "end": [0.01, 0.0], "points": 41}]}
+    data["output"] = {
+        "vtk": False,
+        "pictures": False,
+        "profiles": [{"name": "orifice", "start": [0.0, 0.0], "end": [0.01, 0.0], "points": 41}],
+    }
     return Case.model_validate(data)
 
 
