@@ -5,7 +5,7 @@ name -> tag map); gmsh runs on rank 0 only and the mesh is distributed over ``co
 """
 
 from .builders import chute, hopper, hopper_transition_height, silo
-from .domain import BOUNDARY_IDS, DomainMesh
+from .domain import BOUNDARY_IDS, DomainMesh, with_axis
 from .msh import from_msh
 from .session import gmsh_model
 
@@ -18,4 +18,5 @@ __all__ = [
     "hopper",
     "hopper_transition_height",
     "silo",
+    "with_axis",
 ]

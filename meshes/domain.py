@@ -21,6 +21,7 @@ BOUNDARY_IDS: dict[str, int] = {
     "floor": 5,
     "orifice": 6,
     "top": 7,
+    "axis": 8,
 }
 DOMAIN_ID = 1  # cell tag value of the (single) domain
 
@@ -113,3 +114,17 @@ class DomainMesh:
     def num_cells(self) -> int:
         """Global number of cells."""
         return self.mesh.topology.index_map(self.mesh.topology.dim).size_global
+
+
+def with_axis(domain: DomainMesh) -> DomainMesh:
+    """The same mesh with its symmetry line x = 0 named "axis": the (r, z) half plane of an
+    axisymmetric case, x read as r (DESIGN.md §3). The builders' half domains (``symmetry``)
+    are exactly that half plane; the axis is a boundary of its own (u_r = 0, no traction
+    condition), not a symmetry line. ValueError if the mesh has no symmetry line."""
+    symmetry, axis = domain.tag("symmetry"), BOUNDARY_IDS["axis"]
+    values = domain.facet_tags.values.copy()
+    values[values == symmetry] = axis
+    tags = dolfinx.mesh.meshtags(domain.mesh, domain.mesh.topology.dim - 1,
+                                 domain.facet_tags.indices, values)
+    names = {n: t for n, t in domain.boundaries.items() if n != "symmetry"} | {"axis": axis}
+    return DomainMesh(domain.mesh, tags, dict(sorted(names.items(), key=lambda item: item[1])))

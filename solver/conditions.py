@@ -47,6 +47,12 @@ class Symmetry:
 
 
 @dataclass(slots=True)
+class Axis:
+    """The axis r = 0 of an axisymmetric domain: u_r = 0 (Dirichlet). No traction
+    condition: in the measure r dr dz its boundary term has the weight r = 0."""
+
+
+@dataclass(slots=True)
 class Opening:
     """Boundary the grains cross: normal traction -(normal_stress + lambda) n.
 
@@ -82,7 +88,7 @@ class FlowRate:
     mass_flow_rate: float
 
 
-BoundaryCondition = CoulombWall | NoSlipWall | Symmetry | Opening
+BoundaryCondition = CoulombWall | NoSlipWall | Symmetry | Axis | Opening
 
 
 @dataclass(frozen=True, slots=True)

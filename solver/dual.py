@@ -18,7 +18,8 @@ taken on (u, p, Lambda) with Lambda eliminated point by point. The result:
 At a solution Lambda = S and the Jacobian is the exact one (quadratic convergence); away
 from it the projected dual keeps the plug's stress bounded, which the primal Jacobian
 does not. Lambda lives on the cells' quadrature points (the rule of the forms' dx); the
-boundary terms keep the primal S.
+boundary terms keep the primal S. Lambda has the shape of D(u): 2x2, or 3x3 with the hoop
+rate in the axisymmetric case (``solver.coordinates``).
 """
 
 from __future__ import annotations
@@ -42,11 +43,13 @@ def _project(tensor: Any) -> Any:
 class DualStress:
     """Lambda on the quadrature points of ``quadrature_degree``, and its updates."""
 
-    def __init__(self, velocity: fem.Function, shear_rate_eps: Callable[[Any], Any],
-                 quadrature_degree: int) -> None:
+    def __init__(self, velocity: fem.Function, strain_rate: Callable[[Any], Any],
+                 shear_rate_eps: Callable[[Any], Any], quadrature_degree: int) -> None:
+        """``strain_rate``: D(w) of the forms' coordinates; ``shear_rate_eps``:
+        |gamma_dot|_eps(w)."""
         mesh = velocity.function_space.mesh
-        dim = mesh.geometry.dim
-        element = basix.ufl.quadrature_element(mesh.basix_cell(), value_shape=(dim, dim),
+        element = basix.ufl.quadrature_element(mesh.basix_cell(),
+                                               value_shape=ufl.shape(strain_rate(velocity)),
                                                degree=quadrature_degree)
         self.space = fem.functionspace(mesh, element)
         self.dual = fem.Function(self.space, name="stress_direction")
@@ -54,23 +57,26 @@ class DualStress:
         self.velocity = velocity
         V = velocity.function_space
         self.frozen, self.previous, self.step = (fem.Function(V) for _ in range(3))
-        self.rate = shear_rate_eps
+        self.rate, self.strain_rate = shear_rate_eps, strain_rate
         points = self.space.element.interpolation_points
-        strain = lambda w: 2 * ufl.sym(ufl.grad(w))      # noqa: E731
+        strain = self.strain
         self._primal = fem.Expression(_project(strain(velocity) / self.rate(velocity)), points)
         old, delta, lam = self.previous, self.step, self.dual
         rate_old = self.rate(old)
-        change = ufl.inner(strain(old), ufl.sym(ufl.grad(delta))) / rate_old   # d|gamma_dot|
+        change = ufl.inner(strain(old), strain_rate(delta)) / rate_old   # d|gamma_dot|
         self._update = fem.Expression(
             _project((strain(old) + strain(delta) - lam * change) / rate_old), points)
         self._projected = fem.Expression(_project(lam), points)
+
+    def strain(self, w: Any) -> Any:
+        """2 D(w)."""
+        return 2 * self.strain_rate(w)
 
     def direction(self, velocity: Any) -> Any:
         """Lambda + (2 D(u) - Lambda |gamma_dot|_eps(u)) / |gamma_dot|_eps(u_frozen): equal
         to S = 2 D(u) / |gamma_dot|_eps where u_frozen = u, with the primal-dual derivative."""
         lam = self.dual
-        return lam + (2 * ufl.sym(ufl.grad(velocity)) - lam * self.rate(velocity)) \
-            / self.rate(self.frozen)
+        return lam + (self.strain(velocity) - lam * self.rate(velocity)) / self.rate(self.frozen)
 
     def _set(self, expression: fem.Expression) -> None:
         self._next.interpolate(expression)

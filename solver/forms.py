@@ -44,6 +44,11 @@ Boundary conditions (``solver.conditions``, one per named boundary of the mesh):
   ends keep u_x = 0, DESIGN.md §3).
 * ``FlowRate``: the mass flux out through one opening equals Mdot_domain (the flow rate
   of the solved domain: half of the whole width's when a symmetry line halves it).
+* ``Axis`` (axisymmetric): u_r = 0 on r = 0 (Dirichlet); no traction condition.
+
+Planar or axisymmetric (``solver.coordinates``): the terms are written once with the
+coordinates' gradient (3x3 with the hoop rate u_r / r in (r, z)), identity, vectors and
+measures (r dr dz, weighted by r / d); in the planar case these are UFL's own.
 
 The residual blocks are divided by rho_p |g| d^2 (momentum) and rho_p sqrt(|g| d) d
 (mass, flow rate), so that the Newton residual norm is dimensionless and balanced. Every
@@ -66,8 +71,9 @@ from dolfinx import fem
 from dolfinx.fem.forms import derivative_block
 
 from solver.dual import DualStress
-from solver.conditions import (BoundaryCondition, CoulombWall, FlowRate, Grains, LoadPath,
-                               NoSlipWall, Opening, Symmetry)
+from solver.conditions import (Axis, BoundaryCondition, CoulombWall, FlowRate, Grains,
+                               LoadPath, NoSlipWall, Opening, Symmetry)
+from solver.coordinates import Coordinates
 from solver.regularization import RegularisedLaw, Scales
 from solver.rheology import PARAMETER_NAMES
 from solver.wellposedness import barker_gray_ufl, ill_posed_ufl
@@ -134,6 +140,8 @@ class GranularForms:
     derived: dict[str, ufl.core.expr.Expr]
     mass_flux: dict[str, ufl.Form]
     boundary_conditions: dict[str, BoundaryCondition]
+    coordinates: Coordinates
+    """Planar or axisymmetric; its ``weight`` turns an integrand into the forms' measure."""
     boundary_constants: dict[str, fem.Constant] = field(default_factory=dict)
     """tan(delta) of each Coulomb wall, normal stress of each opening (by boundary name)."""
     load_path: LoadPath | None = None
@@ -232,16 +240,20 @@ class _Terms:
     c: dict[str, fem.Constant]
     law: RegularisedLaw
     options: FormOptions
-    dx: ufl.Measure = field(init=False)
-    ds: ufl.Measure = field(init=False)
+    coordinates: Coordinates
+    dx: Any = field(init=False)       # cells, facets, interior facets: weighted (r / d)
+    ds: Any = field(init=False)       # in (r, z), UFL's own measures in (x, y)
+    dS: Any = field(init=False)
     fields: dict[str, Any] = field(init=False)
 
     def __post_init__(self) -> None:
         metadata = {"quadrature_degree": self.options.quadrature_degree}
-        self.dx = ufl.Measure("dx", domain=self.mesh, metadata=metadata)
-        self.ds = ufl.Measure("ds", domain=self.mesh, subdomain_data=self.facet_tags,
-                              metadata=metadata)
-        self.fields = _constitutive_fields(self.law, self.u, self.p)
+        measure = self.coordinates.measure
+        self.dx = measure(ufl.Measure("dx", domain=self.mesh, metadata=metadata))
+        self.ds = measure(ufl.Measure("ds", domain=self.mesh, subdomain_data=self.facet_tags,
+                                      metadata=metadata))
+        self.dS = measure(ufl.Measure("dS", domain=self.mesh, metadata=metadata), "+")
+        self.fields = _constitutive_fields(self.law, self.coordinates, self.u, self.p)
 
     @property
     def u(self) -> fem.Function:
@@ -260,16 +272,17 @@ class _Terms:
     def sigma(self) -> Any:
         """sigma = -p I + p_+ G S, eq. (mod3) with the viscosity (eta2): S = 2 D(u) /
         |gamma_dot|_eps, or the primal-dual Jacobian's S (``DualStress``)."""
-        f = self.fields
+        f, coordinates = self.fields, self.coordinates
         S = self.direction if self.direction is not None \
-            else 2 * ufl.sym(ufl.grad(self.u)) / f["regularized_shear_rate"]
-        return -self.p * ufl.Identity(self.mesh.geometry.dim) \
-            + f["floored_pressure"] * f["friction"] * S
+            else 2 * coordinates.strain_rate(self.u) / f["regularized_shear_rate"]
+        return -self.p * coordinates.identity() + f["floored_pressure"] * f["friction"] * S
 
 
-def _constitutive_fields(law: RegularisedLaw, u: Any, p: Any) -> dict[str, Any]:
-    """The law at (u, p): eqs. (EoS), (eta2), (hyps) regularised (solver.regularization)."""
-    D = ufl.sym(ufl.grad(u))
+def _constitutive_fields(law: RegularisedLaw, coordinates: Coordinates, u: Any, p: Any
+                         ) -> dict[str, Any]:
+    """The law at (u, p): eqs. (EoS), (eta2), (hyps) regularised (solver.regularization);
+    D(u) with the hoop rate in (r, z) (``solver.coordinates``)."""
+    D = coordinates.strain_rate(u)
     shear_rate_squared = 2 * ufl.inner(D, D)
     shear_rate_eps = law.shear_rate(shear_rate_squared)
     pressure = ufl.variable(p)
@@ -335,12 +348,14 @@ def _momentum(t: _Terms) -> ufl.Form:
     div(rho u (x) u) = rho (grad u) u + u div(rho u) only where div(rho u) = 0, which the
     mass equation holds weakly (exactly for the continuous solution); the convective form
     needs no boundary term on the openings and keeps the Jacobian's inertia block free of
-    the mass residual.
+    the mass residual. In (r, z) the gradients are the 3x3 ones of ``solver.coordinates``:
+    sigma : grad v carries sigma_thetatheta v_r / r, and dx is r dr dz.
     """
-    u, v = t.u, t.tests[0]
+    u, v, coordinates = t.u, t.tests[0], t.coordinates
     rho, g = t.fields["density"], t.c["gravity"]
-    return (t.c["inertia"] * rho * ufl.dot(ufl.dot(ufl.grad(u), u), v)
-            + ufl.inner(t.sigma(), ufl.grad(v)) - rho * ufl.dot(g, v)) * t.dx
+    inertia = ufl.dot(ufl.dot(coordinates.grad(u), coordinates.vector(u)), coordinates.vector(v))
+    return (t.c["inertia"] * rho * inertia
+            + ufl.inner(t.sigma(), coordinates.grad(v)) - rho * ufl.dot(g, v)) * t.dx
 
 
 def _mass(t: _Terms) -> ufl.Form:
@@ -373,9 +388,8 @@ def _pressure_stabilization(t: _Terms) -> ufl.Form:
     speed = ufl.sqrt(ufl.dot(t.u, t.u) + law.eps_u * law.eps_u)
     beta = law.grain_density * abs(f["dphi_dp"]) * speed
     h_f = ufl.FacetArea(t.mesh)
-    dS = ufl.Measure("dS", domain=t.mesh, metadata=t.dx.metadata())
     return t.c["pressure_stabilization"] * h_f("+") * h_f("+") * ufl.avg(beta) \
-        * ufl.inner(ufl.jump(ufl.grad(t.p)), ufl.jump(ufl.grad(t.tests[1]))) * dS
+        * ufl.inner(ufl.jump(ufl.grad(t.p)), ufl.jump(ufl.grad(t.tests[1]))) * t.dS
 
 
 def _equal_order_stabilization(t: _Terms) -> ufl.Form:
@@ -398,8 +412,10 @@ def _coulomb_wall(t: _Terms, tag: int, tan_delta: fem.Constant
                   ) -> tuple[ufl.Form, ufl.Form]:
     """Nitsche's Coulomb wall, eq. (culomb) (module docstring): the momentum terms, and
     the secant (Picard) friction tan(delta) sigma_n+ (du_t . v_t) / |u_t|_eps_u that the
-    iterative solver's preconditioner uses (``_preconditioner``)."""
-    u, v, n = t.u, t.tests[0], t.n
+    iterative solver's preconditioner uses (``_preconditioner``). In (r, z) the vectors are
+    (w_r, w_z, 0) and ds is r ds."""
+    vector = t.coordinates.vector
+    u, v, n = vector(t.u), vector(t.tests[0]), vector(t.n)
     eta = t.fields["viscosity"]
     sigma_nn = ufl.dot(n, ufl.dot(t.sigma(), n))
     u_n, v_n = ufl.dot(u, n), ufl.dot(v, n)
@@ -413,7 +429,8 @@ def _coulomb_wall(t: _Terms, tag: int, tan_delta: fem.Constant
     momentum = (-sigma_nn * v_n                                # consistency
                 + penalty * v_n                                # penalty
                 + tan_delta * compressive * slip_factor * ufl.dot(u_t, v_t)) * ds   # culomb
-    du_t = t.trials[0] - ufl.dot(t.trials[0], n) * n
+    du = vector(t.trials[0])
+    du_t = du - ufl.dot(du, n) * n
     secant = tan_delta * compressive * slip_factor * ufl.dot(du_t, v_t) * ds
     return momentum, secant
 
@@ -481,6 +498,8 @@ def _boundary_terms(t: _Terms, domain: DomainMesh,
             out.bcs += _dirichlet(V, facets, None)
         elif isinstance(bc, Symmetry):
             out.bcs += _dirichlet(V, facets, (bc.component,))
+        elif isinstance(bc, Axis):
+            out.bcs += _dirichlet(V, facets, (0,))
         elif isinstance(bc, Opening):
             out.constants[name] = _constant(t.mesh, bc.normal_stress)
             momentum, mass, out.mass_flux[name] = _opening(t, tag, bc, out.constants[name])
@@ -558,16 +577,19 @@ def _check(domain: DomainMesh, conditions: dict[str, BoundaryCondition],
 
 def build_problem(domain: DomainMesh, grains: Grains,
                   conditions: dict[str, BoundaryCondition],
-                  flow_rate: FlowRate | None = None, *, options: FormOptions) -> GranularForms:
-    """The UFL residual of the model on ``domain`` (see the module docstring)."""
+                  flow_rate: FlowRate | None = None, *, options: FormOptions,
+                  axisymmetric: bool) -> GranularForms:
+    """The UFL residual of the model on ``domain`` (see the module docstring), in (x, y)
+    or, ``axisymmetric``, in the (r, z) half plane (``solver.coordinates``)."""
     mesh = domain.mesh
     spaces = _spaces(mesh, options.element, _check(domain, conditions, flow_rate, options))
     W = ufl.MixedFunctionSpace(*spaces)
     names = ("velocity", "pressure", "end_stress")
     unknowns = [fem.Function(space, name=name) for space, name in zip(spaces, names)]
     c = _constants(mesh, grains, options)
+    coordinates = Coordinates(mesh, axisymmetric, c["grain_diameter"])
     t = _Terms(mesh, domain.facet_tags, spaces, unknowns, ufl.TestFunctions(W),
-               ufl.TrialFunctions(W), c, _law(c, grains), options)
+               ufl.TrialFunctions(W), c, _law(c, grains), options, coordinates)
     bounds = _boundary_terms(t, domain, conditions)
     scales = _scales(c)
     momentum_scale, mass_scale = 1 / scales.momentum_residual, 1 / scales.mass_residual
@@ -582,7 +604,8 @@ def build_problem(domain: DomainMesh, grains: Grains,
         mesh=mesh, velocity=unknowns[0], pressure=unknowns[1],
         multiplier=unknowns[2] if len(unknowns) == 3 else None, residual=residual,
         bcs=bounds.bcs, constants=c, derived=_derived(t), mass_flux=bounds.mass_flux,
-        boundary_conditions=dict(conditions), boundary_constants=bounds.constants,
+        boundary_conditions=dict(conditions), coordinates=coordinates,
+        boundary_constants=bounds.constants,
         preconditioner=_preconditioner(t, residual, bounds.friction_secant,
                                        momentum_scale, mass_scale),
         jacobian=jacobian, dual=dual)
@@ -592,10 +615,12 @@ def _primal_dual(t: _Terms, total: ufl.Form, momentum_scale: Any
                  ) -> tuple[DualStress, list[list[ufl.Form | None]]]:
     """The dual stress direction and the Jacobian of ``total`` with the bulk momentum's S
     linearised by it (``solver.dual``); the boundary terms keep the primal S."""
+    strain_rate = t.coordinates.strain_rate
+
     def rate(w: Any) -> Any:
-        D = ufl.sym(ufl.grad(w))
+        D = strain_rate(w)
         return t.law.shear_rate(2 * ufl.inner(D, D))
-    dual = DualStress(t.u, rate, t.options.quadrature_degree)
+    dual = DualStress(t.u, strain_rate, rate, t.options.quadrature_degree)
     primal = momentum_scale * _momentum(t)
     t.direction = dual.direction(t.u)
     total_pd = total - primal + momentum_scale * _momentum(t)

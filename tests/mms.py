@@ -199,7 +199,8 @@ def build(domain: DomainMesh, sol: Manufactured, angle_deg: float,
             bcs[name] = Opening(normal_stress=0.0)
         elif kind != "inflow":
             raise ValueError(f"unknown edge kind {kind!r}")
-    forms = gf.build_problem(domain, sol.material(jop()), bcs, options=options)
+    forms = gf.build_problem(domain, sol.material(jop()), bcs, options=options,
+                             axisymmetric=False)
     mesh = domain.mesh
     c = forms.constants
     x = ufl.SpatialCoordinate(mesh)
