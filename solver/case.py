@@ -14,6 +14,7 @@ import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 import yaml
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
                       model_validator)
@@ -104,22 +105,43 @@ class Material(_Strict):
     rheology: RheologyModel = _field(RheologyModel(), "constitutive functions")
 
 
-class ChuteGeometry(_Strict):
+_AXISYMMETRIC = ("; in the (r, z) half plane: x is the radius r >= 0, y the height z, the "
+                 "axis x = 0 a boundary of its own (u_r = 0); mass flow rates in kg/s for the "
+                 "whole circle (needs symmetry: true, gravity along the axis)")
+
+
+class _BuiltInGeometry(_Strict):
+    """A chute, silo or hopper: an axisymmetric one is always the half plane."""
+
+    @model_validator(mode="after")
+    def _half_plane(self) -> _BuiltInGeometry:
+        if self.axisymmetric and not self.symmetry:
+            raise ValueError("symmetry: an axisymmetric case is solved in the (r, z) half plane "
+                             "0 <= r <= width/2; symmetry: false has no meaning there")
+        return self
+
+
+class ChuteGeometry(_BuiltInGeometry):
     kind: Literal["chute"]
-    width: Positive = _field(..., "chute width W = 2b; walls at x = +-W/2", "m")
+    width: Positive = _field(..., "chute width W = 2b; walls at x = +-W/2 (axisymmetric: the "
+                             "pipe's diameter, wall at r = W/2)", "m")
     length: Positive = _field(..., "chute length; 0 <= y <= length", "m")
     fully_developed: bool = _field(True, "both ends carry one common unknown normal traction fixed "
                                    "by flow.mass_flow_rate (solution invariant along the chute); "
                                    "false: loaded top (top.surcharge), flow-rate-controlled outlet")
     symmetry: bool = _field(True, "solve the half domain 0 <= x <= W/2 with a symmetry line at x = 0")
+    axisymmetric: bool = _field(False, "a vertical pipe of diameter W" + _AXISYMMETRIC)
 
 
-class SiloGeometry(_Strict):
+class SiloGeometry(_BuiltInGeometry):
     kind: Literal["silo"]
-    width: Positive = _field(..., "silo width W; side walls at x = +-W/2", "m")
+    width: Positive = _field(..., "silo width W; side walls at x = +-W/2 (axisymmetric: "
+                             "diameter)", "m")
     height: Positive = _field(..., "fill height H; floor at y = 0", "m")
-    orifice_width: Positive = _field(..., "central orifice width D, |x| <= D/2 at y = 0", "m")
+    orifice_width: Positive = _field(..., "central orifice width D, |x| <= D/2 at y = 0 "
+                                     "(axisymmetric: a round orifice of diameter D)", "m")
     symmetry: bool = _field(True, "solve the half domain 0 <= x <= W/2")
+    axisymmetric: bool = _field(False, "a round silo of diameter W" + _AXISYMMETRIC)
 
     @model_validator(mode="after")
     def _orifice_fits(self) -> SiloGeometry:
@@ -129,13 +151,17 @@ class SiloGeometry(_Strict):
         return self
 
 
-class HopperGeometry(_Strict):
+class HopperGeometry(_BuiltInGeometry):
     kind: Literal["hopper"]
-    width: Positive = _field(..., "bin width above the converging part", "m")
+    width: Positive = _field(..., "bin width above the converging part (axisymmetric: the "
+                             "cylinder's diameter)", "m")
     height: Positive = _field(..., "total height, outlet at y = 0", "m")
-    outlet_width: Positive = _field(..., "outlet width D centred on x = 0", "m")
+    outlet_width: Positive = _field(..., "outlet width D centred on x = 0 (axisymmetric: a "
+                                    "round outlet of diameter D)", "m")
     half_angle_deg: float = _field(..., "wall half-angle from the vertical", "deg", gt=0, lt=90)
     symmetry: bool = _field(True, "solve the half domain 0 <= x <= width/2")
+    axisymmetric: bool = _field(False, "a conical hopper (a cone of half-angle half_angle_deg "
+                                "under a cylinder)" + _AXISYMMETRIC)
 
     @model_validator(mode="after")
     def _fits(self) -> HopperGeometry:
@@ -152,9 +178,24 @@ class HopperGeometry(_Strict):
 class MshGeometry(_Strict):
     kind: Literal["msh"]
     file: Path = _field(..., "gmsh .msh file (relative to the case file)")
-    boundaries: dict[Literal["wall", "inlet", "outlet", "symmetry", "floor", "orifice", "top"],
+    boundaries: dict[Literal["wall", "inlet", "outlet", "symmetry", "floor", "orifice", "top",
+                             "axis"],
                      list[str]] = _field(..., "granflow boundary name -> the file's physical-group "
                                          "names that form it")
+    axisymmetric: bool = _field(False, "the file is a mesh of the (r, z) half plane x = r >= 0 "
+                                "(y = z); its r = 0 boundary is `axis` (u_r = 0), not "
+                                "`symmetry`; mass flow rates in kg/s for the whole circle "
+                                "(needs gravity along the axis)")
+
+    @model_validator(mode="after")
+    def _axis_named(self) -> MshGeometry:
+        if self.axisymmetric and "symmetry" in self.boundaries:
+            raise ValueError("boundaries: an axisymmetric mesh has no symmetry line: name its "
+                             "r = 0 boundary `axis`")
+        if not self.axisymmetric and "axis" in self.boundaries:
+            raise ValueError("boundaries: `axis` is the r = 0 boundary of an axisymmetric mesh; "
+                             "set geometry.axisymmetric: true or name it `symmetry`")
+        return self
 
 
 Geometry = Annotated[ChuteGeometry | SiloGeometry | HopperGeometry | MshGeometry,
@@ -187,7 +228,8 @@ class Top(_Strict):
 
 class Flow(_Strict):
     mass_flow_rate: float = _field(..., "imposed mass flow rate Mdot, per metre of depth, whole "
-                                   "width (chutes only)", "kg/(m s)", ge=0)
+                                   "width (chutes only); axisymmetric: kg/s, whole circle",
+                                   "kg/(m s)", ge=0)
 
 
 class Mesh(_Strict):
@@ -339,8 +381,8 @@ class SolverOptions(_Strict):
 
 class Profile(_Strict):
     name: str = _field(..., "profile_<name>.csv", pattern=r"^[A-Za-z0-9_.-]+$")
-    start: tuple[float, float] = _field(..., "first point (x, y)", "m")
-    end: tuple[float, float] = _field(..., "last point (x, y)", "m")
+    start: tuple[float, float] = _field(..., "first point (x, y); (r, z) when axisymmetric", "m")
+    end: tuple[float, float] = _field(..., "last point (x, y); (r, z) when axisymmetric", "m")
     points: int = _field(101, "sample points", ge=2, le=100000)
 
 
@@ -480,11 +522,40 @@ def validate_case(data: dict[str, Any], where: str, folder: Path = Path(".")) ->
         msh = case.geometry.file if case.geometry.file.is_absolute() else folder / case.geometry.file
         if not msh.is_file():
             raise CaseError([f"{where}: geometry.file: file not found: {msh}"])
+        if case.geometry.axisymmetric:
+            _check_half_plane(msh, where)
         case = case.model_copy(update={"geometry": case.geometry.model_copy(update={"file": msh})})
     errors, _ = physical_checks(case)
     if errors:
         raise CaseError([f"{where}: {e}" for e in errors])
     return case
+
+
+def _check_half_plane(msh: Path, where: str) -> None:
+    """CaseError unless the mesh file's nodes lie in x = r >= 0 (to round-off)."""
+    import meshio
+
+    try:
+        points = meshio.read(msh).points
+    except Exception as err:      # meshio raises many kinds; the message names the file
+        raise CaseError([f"{where}: geometry.file: cannot read {msh}: {err}"]) from None
+    extent = float(np.ptp(points[:, :2], axis=0).max()) if len(points) else 0.0
+    if len(points) and points[:, 0].min() < -1e-9 * extent:
+        raise CaseError([f"{where}: geometry.file: an axisymmetric mesh lies in the half plane "
+                         f"x = r >= 0; {msh} reaches x = {points[:, 0].min():.4g} m"])
+
+
+def _axisymmetric_checks(case: Case) -> list[str]:
+    """An (r, z) case: gravity along the axis, profile lines in the half plane r >= 0."""
+    errors = []
+    if case.gravity[0] != 0:
+        errors.append("gravity: an axisymmetric case needs gravity along the axis (g_x = 0)")
+    for i, line in enumerate(case.output.profiles):
+        for end in ("start", "end"):
+            if getattr(line, end)[0] < 0:
+                errors.append(f"output.profiles[{i}].{end}: an axisymmetric case lives in the "
+                              f"half plane x = r >= 0, got x = {getattr(line, end)[0]}")
+    return errors
 
 
 def physical_checks(case: Case) -> tuple[list[str], list[str]]:
@@ -519,6 +590,8 @@ def physical_checks(case: Case) -> tuple[list[str], list[str]]:
     geometry = case.geometry
     if geometry.kind == "chute" and geometry.fully_developed and case.gravity[0] != 0:
         errors.append("gravity: a fully developed chute needs gravity along the walls (g_x = 0)")
+    elif geometry.axisymmetric:
+        errors += _axisymmetric_checks(case)
     if geometry.kind != "msh":
         smallest = min(getattr(geometry, k) for k in ("width", "length", "height", "orifice_width",
                                                       "outlet_width") if hasattr(geometry, k))

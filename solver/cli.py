@@ -81,7 +81,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if root:
         console.print(f"[green]converged[/green] {summary['newton_iterations']} Newton iterations, "
                       f"{summary['dofs']} dofs, {summary['wall_time_s']:.1f} s, mass flow rate "
-                      f"{summary['mass_flow_rate']:.6g} kg/(m s) -> {out}", soft_wrap=True)
+                      f"{summary['mass_flow_rate']:.6g} {summary['mass_flow_rate_unit']} -> {out}",
+                      soft_wrap=True)
     return EXIT_OK
 
 

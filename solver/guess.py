@@ -11,20 +11,22 @@ from solver.case import Case
 from solver.rheology import RheologyError
 from solver.conditions import LoadPath, LoadSteps
 from solver.forms import GranularForms
+from solver.pipe_reference import PipeReference, SectionReference, regularised_pipe
 from solver.regularization import Scales
-from solver.reference import ChuteReference, RegularisedChute, regularised_chute
-from solver.scenes import Scene, janssen_length, janssen_pressure
+from solver.reference import RegularisedChute, regularised_chute
+from solver.scenes import Scene, hydraulic_radius, janssen_length, janssen_pressure
 
 
 def initial_guess(case: Case, scene: Scene, forms: GranularForms,
-                  ref: ChuteReference | None) -> bool:
+                  ref: SectionReference | None) -> bool:
     """Set the unknowns to what the case knows of its solution; True if that guess is
     accurate (close to the solution at the final regularisation, where Newton is tried
     first: ``solver.simulate``).
 
-    A fully developed chute starts from the regularised 1D solution at the final eps
-    (``regularised_chute``; accurate), or from the exact (eps = 0) 1D solution ``ref``
-    (``solver.runs.chute_reference``) if the regularised one cannot be built. A
+    A fully developed chute (or pipe) starts from the regularised 1D solution at the final
+    eps (``regularised_chute``, ``regularised_pipe``; accurate), or from the exact
+    (eps = 0) 1D solution ``ref`` (``solver.runs.chute_reference``) if the regularised one
+    cannot be built. A
     developing chute starts from the exact 1D solution; silos and hoppers from material
     at rest under Janssen's pressure.
 
@@ -48,7 +50,7 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms,
         if g.fully_developed or path is not None:
             pressure = lambda x: np.full_like(x[0], p_1d)  # noqa: E731
         else:
-            length = janssen_length(b, tan_wall)
+            length = janssen_length(hydraulic_radius(g.width, g.axisymmetric), tan_wall)
             pressure = lambda x: janssen_pressure(  # noqa: E731
                 g.length - x[1], ref.pressure, case.top.surcharge, length)
         forms.pressure.interpolate(pressure)
@@ -60,9 +62,10 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms,
         return profile is not None
     height = g.height if g.kind in ("silo", "hopper") else float(
         scene.domain.mesh.comm.allreduce(scene.domain.mesh.geometry.x[:, 1].max(), op=MPI.MAX))
-    half = 0.5 * g.width if g.kind in ("silo", "hopper") else height
-    saturated = rho_g * phi_max * half / tan_wall
-    length = janssen_length(half, tan_wall)
+    radius = hydraulic_radius(g.width, g.axisymmetric) if g.kind in ("silo", "hopper") \
+        else height
+    saturated = rho_g * phi_max * radius / tan_wall
+    length = janssen_length(radius, tan_wall)
     forms.velocity.x.array[:] = 0.0
     forms.pressure.interpolate(lambda x: janssen_pressure(height - x[1], saturated,
                                                           case.top.surcharge, length))
@@ -71,16 +74,17 @@ def initial_guess(case: Case, scene: Scene, forms: GranularForms,
     return False
 
 
-def regularised_guess(case: Case, reference: ChuteReference
+def regularised_guess(case: Case, reference: SectionReference
                       ) -> RegularisedChute | None:
-    """The fully developed chute's regularised 1D solution at the case's final eps, eps_u
-    and pressure floor, scaled to SI as ``solver.forms`` does (eps_hat sqrt(g/d),
-    eps_u_hat sqrt(g d), p_floor_hat rho_p g d); None if it cannot be built."""
+    """The fully developed chute's (or pipe's) regularised 1D solution at the case's final
+    eps, eps_u and pressure floor, scaled to SI as ``solver.forms`` does (eps_hat
+    sqrt(g/d), eps_u_hat sqrt(g d), p_floor_hat rho_p g d); None if it cannot be built."""
     scales = Scales(case.material.grain_diameter, case.material.grain_density,
                     case.gravity_magnitude)
     r = case.solver.regularization
+    solve = regularised_pipe if isinstance(reference, PipeReference) else regularised_chute
     try:
-        return regularised_chute(
+        return solve(
             reference, eps=r.shear_rate_eps * scales.shear_rate,
             eps_u=r.slip_eps * scales.velocity, pressure_floor=r.pressure_floor * scales.stress,
             inertial_number_cap=r.inertial_number_cap)
@@ -108,7 +112,8 @@ def orifice_load_path(case: Case, forms: GranularForms, floor_pressure: float
                     eps_hat=math.inf)
 
 
-def developing_chute_load_path(case: Case, forms: GranularForms, ref: ChuteReference,
+def developing_chute_load_path(case: Case, forms: GranularForms,
+                               ref: SectionReference,
                                tolerance: float = 1e-3) -> LoadPath | None:
     """Continuation in the top's surcharge, from the 1D pressure p_sat to the case's value.
 

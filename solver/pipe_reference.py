@@ -28,6 +28,10 @@ flow rate, up to the largest flow rate a no-slip pipe carries (``PipeProfile.pea
 
 ``quasistatic_pipe`` is the closed form (gapprox) G ~ (r/R) tan(delta), i.e. the planar
 (phiprof), (velprof) with y -> r, b -> R.
+
+``regularised_pipe`` is the same pipe for the regularised model that the 2D solver
+discretises in (r, z) (``solver.regularization``, as ``solver.reference.regularised_chute``
+for the slot): the initial guess that lets Newton start at the final eps.
 """
 
 from __future__ import annotations
@@ -43,9 +47,12 @@ from numpy.polynomial.chebyshev import chebint, chebpts1, chebvander
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from solver.reference import (FrictionProfiles, QuasistaticChute, adaptive_chebyshev,
-                              check_wall, chebyshev_interpolant, largest_friction,
-                              quasistatic_chute)
+from solver.reference import (ChuteReference, FrictionProfiles, QuasistaticChute,
+                              RegularisedChute,
+                              RegularisedChuteProblem, adaptive_chebyshev, check_wall,
+                              chebyshev_interpolant, largest_friction, quasistatic_chute,
+                              solve_regularised)
+from solver.regularization import RegularisedLaw
 from solver.rheology import Rheology, RheologyError
 
 _MARGIN = 0.1               # the profile runs this far in ln(lambda r) past the last wall needed
@@ -255,6 +262,24 @@ class PipeReference(FrictionProfiles):
         return self.radius - self.yield_radius
 
     @property
+    def half_width(self) -> float:
+        """R = W/2: the distance from the axis to the wall, as the slot's b (the 2D
+        solver's mesh and checks read both references through it)."""
+        return self.radius
+
+    @property
+    def yield_distance(self) -> float:
+        """r_s, as the slot's y_s."""
+        return self.yield_radius
+
+    @property
+    def threshold_mass_flow_rate(self) -> float:
+        """Mdot [kg/s] at which u_slip = 0 (``pipe_threshold_mass_flow_rate``)."""
+        return pipe_threshold_mass_flow_rate(self.rheology, self.grain_diameter,
+                                             self.grain_density, self.gravity, self.radius,
+                                             self.tan_delta)
+
+    @property
     def stuck_mass_flow_rate(self) -> float:
         """2 pi rho_p int_0^R phi (u - u_slip) r dr [kg/s]: the flow rate with u_slip = 0."""
         return _stuck_flow_rate(self.profile, math.log(self.scaled_wall_radius), self.radius,
@@ -295,6 +320,11 @@ class PipeReference(FrictionProfiles):
         if np.any(r > self.radius * (1 + 1e-12)):
             raise ValueError(f"r must lie in [0, R = {self.radius}]")
         return np.minimum(r, self.radius)
+
+
+SectionReference = ChuteReference | PipeReference
+"""The exact 1D reference of a fully developed section: the slot's or the pipe's (both
+read through ``half_width``, ``band_width``, ``velocity``, ``pressure``, ...)."""
 
 
 def pipe_threshold_mass_flow_rate(rheology: Rheology, grain_diameter: float,
@@ -361,3 +391,39 @@ def quasistatic_pipe(rheology: Rheology, radius: float, tan_delta: float) -> Qua
     (phiprof), (velprof) with y -> r and b -> R (``half_width`` holds R); band width
     R (1 - mu_s/tan delta). Pouliquen preset, tan(delta) < mu_2."""
     return quasistatic_chute(rheology, radius, tan_delta)
+
+
+class RegularisedPipeProblem(RegularisedChuteProblem):
+    """The regularised pipe: the slot's fixed point and root searches with the pipe's
+    shear stress and flow rate (nodes ``y`` are radii r).
+
+    In the fully developed pipe D(u) has only D_rz = u'/2 (u_r = 0: no hoop rate), so
+    |gamma_dot|_eps = sqrt(u'^2 + eps^2) and the regularised law relates tau and |u'| as
+    in the slot; the weight of the core of radius r gives tau = rho_p g int_0^r phi r'
+    dr' / r (chute3, pipe), and the Coulomb wall tau(R) = tan(delta) p_+ u_slip /
+    sqrt(u_slip^2 + eps_u^2) with sigma_n = p (isotropic normal stresses)."""
+
+    def shear_stress_of(self, phi: np.ndarray) -> np.ndarray:
+        """tau(r) = rho_p g int_0^r phi r' dr' / r, 0 on the axis (chute3, pipe)."""
+        r = self.y
+        weight = self.ref.grain_density * self.ref.gravity * self.cumulative(phi * r)
+        return np.divide(weight, r, out=np.zeros_like(weight), where=r > 0)
+
+    def flow_rate_of(self, phi: np.ndarray, speed: np.ndarray) -> float:
+        """2 pi rho_p int_0^R phi u r dr [kg/s] (tomare, pipe)."""
+        return 2 * math.pi * self.ref.grain_density * float(self.cumulative(phi * speed
+                                                                            * self.y)[-1])
+
+
+def regularised_pipe(ref: PipeReference, *, eps: float, eps_u: float, pressure_floor: float,
+                     inertial_number_cap: float, points: int = 801,
+                     tolerance: float = 1e-13) -> RegularisedChute:
+    """The regularised 1D pipe of the same case as ``ref`` (``RegularisedPipeProblem``):
+    profiles on the radius r (``RegularisedChute.distance``), the regularised law built
+    from the same ``RegularisedLaw`` as the 2D forms'. eps [1/s], eps_u [m/s],
+    pressure_floor [Pa] in SI; ``points`` nodes on each of the jammed core and the band.
+    Raises RheologyError if the capped rheology cannot carry the wall's stress."""
+    law = RegularisedLaw(ref.rheology, ref.grain_diameter, ref.grain_density, eps, eps_u,
+                         pressure_floor, inertial_number_cap)
+    return solve_regularised(RegularisedPipeProblem, ref, law, ref.radius, ref.yield_radius,
+                             points, tolerance)

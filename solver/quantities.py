@@ -21,7 +21,7 @@ from solver.case import Case
 from solver.conditions import Opening
 from solver.fields import sample
 from solver.forms import GranularForms
-from solver.reference import ChuteReference
+from solver.pipe_reference import SectionReference
 from solver.runs import reference_summary
 from solver.scenes import Scene
 from solver.wellposedness import (SHEARED_INERTIAL_NUMBER, ill_posed_fraction,
@@ -59,9 +59,10 @@ def outflow_solid_fraction(forms: GranularForms, scene: Scene, mass_out: float,
                            grain_density: float) -> float:
     """Mean solid fraction on the outflow openings, int rho u.n (``outlet_integral``, whole
     width) / (rho_p int u.n): the discharge's bulk density over rho_p (a silo's orifice
-    dilates below phi_max)."""
+    dilates below phi_max). Both integrals in the forms' measure (r-weighted in (r, z))."""
     n = ufl.FacetNormal(forms.mesh)
-    volume = scene.width_factor * sum(_assemble(forms, ufl.dot(forms.velocity, n)
+    weight = forms.coordinates.weight
+    volume = scene.width_factor * sum(_assemble(forms, ufl.dot(forms.velocity, n) * weight
                                                 * scene.domain.ds(name))
                                       for name in scene.outflow)
     return mass_out / (grain_density * volume) if volume != 0 else math.nan
@@ -146,9 +147,10 @@ def check_free_openings(case: Case, medians: dict[str, float], scene: Scene) -> 
     return None
 
 
-def chute_check(case: Case, ref: ChuteReference, forms: GranularForms, points: int = 401
-                ) -> dict[str, Any]:
-    """Fully developed chute vs the exact 1D solution, on sections at 1/4, 1/2, 3/4 length."""
+def chute_check(case: Case, ref: SectionReference, forms: GranularForms,
+                points: int = 401) -> dict[str, Any]:
+    """Fully developed chute vs the exact 1D solution, on sections at 1/4, 1/2, 3/4 length;
+    an axisymmetric one (the pipe) with the L2 norms of the cross-section, weighted by r."""
     b, length = ref.half_width, case.geometry.length
     x = b * (1 - np.cos(np.linspace(0, np.pi / 2, points)))   # clustered at the wall
     if not case.geometry.symmetry:
@@ -159,9 +161,10 @@ def chute_check(case: Case, ref: ChuteReference, forms: GranularForms, points: i
                       np.column_stack([x, np.full_like(x, y)]), forms.mesh.comm)
         sections.append((u[:, 1], p))
     speed_ref = ref.velocity(np.abs(x))
+    weight = x if case.geometry.axisymmetric else np.ones_like(x)
 
     def l2(f: np.ndarray) -> float:
-        return float(np.sqrt(np.trapezoid(f**2, x)))
+        return float(np.sqrt(np.trapezoid(f**2 * weight, x)))
 
     u_mid, p_mid = sections[1]
     return {
@@ -176,7 +179,7 @@ def chute_check(case: Case, ref: ChuteReference, forms: GranularForms, points: i
     }
 
 
-def chute_diagnosis(case: Case, ref: ChuteReference | None) -> dict[str, Any] | None:
+def chute_diagnosis(case: Case, ref: SectionReference | None) -> dict[str, Any] | None:
     """What the physics says about a failed chute: the 1D solution's inertial number at the
     wall and in the band, against the Barker-Gray well-posed range (solver.wellposedness)."""
     if ref is None:
@@ -197,12 +200,13 @@ def chute_diagnosis(case: Case, ref: ChuteReference | None) -> dict[str, Any] | 
 
 
 def converged_summary(case: Case, forms: GranularForms, scene: Scene,
-                      chute: ChuteReference | None) -> dict[str, Any]:
+                      chute: SectionReference | None) -> dict[str, Any]:
     """The derived quantities of every converged run (summary.json keys)."""
     inflow, out = mass_flows(forms, scene)
     at_outlet = outlet_integral(forms, scene)
     summary: dict[str, Any] = {
         "mass_flow_rate": out, "mass_flow_in": inflow,
+        "mass_flow_rate_unit": "kg/s" if scene.axisymmetric else "kg/(m s)",
         "mass_balance_relative_error": abs(inflow - out) / max(abs(out), 1e-300),
         "outlet_integral": at_outlet,
         "outflow_solid_fraction": outflow_solid_fraction(forms, scene, at_outlet,

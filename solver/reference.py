@@ -237,6 +237,12 @@ class ChuteReference(FrictionProfiles):
         s = np.maximum(self.friction(y), layer.G_j)
         return self.slip_velocity + self._velocity_scale * (layer.B_w - layer.B(s))
 
+    @property
+    def threshold_mass_flow_rate(self) -> float:
+        """Mdot at which u_slip = 0 (``threshold_mass_flow_rate``; Coulomb walls)."""
+        return threshold_mass_flow_rate(self.rheology, self.grain_diameter, self.grain_density,
+                                        self.gravity, self.half_width, self.tan_delta)
+
     def _y(self, y: np.ndarray) -> np.ndarray:
         y = np.abs(np.asarray(y, dtype=float))
         if np.any(y > self.half_width * (1 + 1e-12)):
@@ -381,6 +387,8 @@ class RegularisedChute:
 
     Profiles are tabulated on ``distance`` (cosine-clustered on the jammed core and on
     the band, the limit yield line a node) and interpolated by cubic Hermite splines.
+    The pipe's regularised section (``solver.pipe_reference.regularised_pipe``) is held in
+    the same form, ``distance`` then the radius r.
     """
 
     distance: np.ndarray          # y in [0, b]
@@ -403,8 +411,13 @@ def _clustered(a: float, b: float, points: int) -> np.ndarray:
     return a + (b - a) * 0.5 * (1 - np.cos(np.linspace(0.0, np.pi, points)))
 
 
-class _RegularisedChuteProblem:
-    """The fixed point and root searches of ``regularised_chute`` on the nodes ``y``."""
+class RegularisedChuteProblem:
+    """The fixed point and root searches of ``regularised_chute`` on the nodes ``y``.
+
+    The section's geometry enters through two methods, the shear stress the weight puts
+    on a section (``shear_stress_of``, eq. chute2) and the flow rate (``flow_rate_of``,
+    eq. tomare): the pipe (``solver.pipe_reference.RegularisedPipeProblem``) overrides
+    them."""
 
     def __init__(self, ref: ChuteReference, law: RegularisedLaw, y: np.ndarray,
                  tolerance: float) -> None:
@@ -417,6 +430,14 @@ class _RegularisedChuteProblem:
         if len(y) < 3:
             return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(y))])
         return cumulative_simpson(f, x=y, initial=0.0)
+
+    def shear_stress_of(self, phi: np.ndarray) -> np.ndarray:
+        """tau(y) = rho_p g int_0^y phi, eq. (chute2)."""
+        return self.ref.grain_density * self.ref.gravity * self.cumulative(phi)
+
+    def flow_rate_of(self, phi: np.ndarray, speed: np.ndarray) -> float:
+        """2 rho_p int_0^b phi u dy, eq. (tomare)."""
+        return 2 * self.ref.grain_density * float(self.cumulative(phi * speed)[-1])
 
     def phi_of(self, rate: np.ndarray, p_plus: float) -> np.ndarray:
         law = self.law
@@ -462,7 +483,7 @@ class _RegularisedChuteProblem:
         ref, law = self.ref, self.law
         phi = self.last_phi
         for _ in range(200):
-            tau = ref.grain_density * ref.gravity * self.cumulative(phi)
+            tau = self.shear_stress_of(phi)
             if ref.tan_delta is not None:       # (culomb) with the regularised slip
                 p_plus = tau[-1] / (ref.tan_delta * slip * law.slip_factor(slip**2))
             rate = self.shear_rate(tau, p_plus)
@@ -481,8 +502,7 @@ class _RegularisedChuteProblem:
     def flow_rate_excess(self, slip: float, p_plus: float | None) -> float:
         """Flow rate (tomare) of the profile minus the case's."""
         phi, rate, _ = self.profile(slip, p_plus)
-        return 2 * self.ref.grain_density * float(self.cumulative(phi * self.speed(slip, rate))[-1]) \
-            - self.ref.mass_flow_rate
+        return self.flow_rate_of(phi, self.speed(slip, rate)) - self.ref.mass_flow_rate
 
     def slip_and_pressure(self) -> tuple[float, float | None]:
         """u_slip (Coulomb wall) or p_+ (no-slip wall) that carries the flow rate."""
@@ -511,12 +531,22 @@ def regularised_chute(ref: ChuteReference, *, eps: float, eps_u: float, pressure
     them; ``points`` nodes on each of the jammed core and the band. Raises RheologyError
     if the capped rheology cannot carry the wall's stress.
     """
-    b, y_s = ref.half_width, ref.yield_distance
-    segments = [(a, c) for a, c in ((0.0, y_s), (y_s, b)) if c - a > 1e-12 * b]
-    y = np.unique(np.concatenate([_clustered(a, c, points) for a, c in segments]))
     law = RegularisedLaw(ref.rheology, ref.grain_diameter, ref.grain_density, eps, eps_u,
                          pressure_floor, inertial_number_cap)
-    problem = _RegularisedChuteProblem(ref, law, y, tolerance)
+    return solve_regularised(RegularisedChuteProblem, ref, law, ref.half_width,
+                             ref.yield_distance, points, tolerance)
+
+
+def solve_regularised(problem_class: type[RegularisedChuteProblem], ref: FrictionProfiles,
+                      law: RegularisedLaw, extent: float, yield_at: float, points: int,
+                      tolerance: float) -> RegularisedChute:
+    """The regularised section of ``problem_class`` on [0, extent] (the wall at
+    ``extent``), ``points`` nodes on each of the limit's jammed core [0, yield_at] and
+    band: the slip velocity (or pressure) by the flow rate, then the profiles."""
+    segments = [(a, c) for a, c in ((0.0, yield_at), (yield_at, extent))
+                if c - a > 1e-12 * extent]
+    y = np.unique(np.concatenate([_clustered(a, c, points) for a, c in segments]))
+    problem = problem_class(ref, law, y, tolerance)
     slip, fixed_p = problem.slip_and_pressure()
     phi, rate, p_plus = problem.profile(slip, fixed_p)
     return RegularisedChute(y, problem.speed(slip, rate), rate, phi,

@@ -9,6 +9,11 @@ The scenes of DESIGN.md §3:
   the outlet is flow-rate controlled (unknown normal stress lambda, u_x = 0);
 * silo and hopper: traction-free orifice/outlet, loaded top; the discharge is a result;
 * msh: the same conditions by boundary name.
+
+Axisymmetric (``geometry.axisymmetric``): the same scenes in the (r, z) half plane, the
+x = 0 line named "axis" (``solver.conditions.Axis``, u_r = 0); the forms' measure is
+(r / d) dr dz, so the whole circle's flux is ``solver.coordinates.circle_factor`` = 2 pi d
+times the solved domain's (``Scene.width_factor``; Mdot in kg/s).
 """
 
 from __future__ import annotations
@@ -21,9 +26,10 @@ from mpi4py import MPI
 
 import meshes
 from solver.case import Case, Wall
-from solver.reference import ChuteReference
-from solver.conditions import (BoundaryCondition, CoulombWall, FlowRate, Grains, NoSlipWall,
-                               Opening, Symmetry)
+from solver.pipe_reference import SectionReference
+from solver.conditions import (Axis, BoundaryCondition, CoulombWall, FlowRate, Grains,
+                               NoSlipWall, Opening, Symmetry)
+from solver.coordinates import circle_factor
 
 
 @dataclass
@@ -32,9 +38,11 @@ class Scene:
     grains: Grains
     boundary_conditions: dict[str, BoundaryCondition]
     flow_rate: FlowRate | None
-    width_factor: float              # whole width / solved width (2 with a symmetry line)
+    width_factor: float              # whole width / solved width (2 with a symmetry line;
+                                     # axisymmetric: whole circle / forms' flux, 2 pi d)
     outflow: tuple[str, ...]         # boundaries the grains leave through
     inflow: tuple[str, ...]          # boundaries the grains may enter through
+    axisymmetric: bool               # (r, z) half plane
 
     @property
     def free_outlets(self) -> tuple[str, ...]:
@@ -55,7 +63,7 @@ def wall_condition(wall: Wall) -> BoundaryCondition:
     return CoulombWall(friction_angle_deg=wall.friction_angle_deg)
 
 
-def chute_refinement(case: Case, reference: ChuteReference) -> tuple[float, tuple[float, ...]]:
+def chute_refinement(case: Case, reference: SectionReference) -> tuple[float, tuple[float, ...]]:
     """Width meshed at wall_cell_size, and distances from the wall that carry a mesh line.
 
     What the 1D solution knows: the shear band (b - y_s) must lie inside the fine zone
@@ -74,7 +82,16 @@ def chute_refinement(case: Case, reference: ChuteReference) -> tuple[float, tupl
 
 
 def build_mesh(case: Case, comm: MPI.Comm,
-               reference: ChuteReference | None = None) -> meshes.DomainMesh:
+               reference: SectionReference | None = None) -> meshes.DomainMesh:
+    """The case's mesh; an axisymmetric built-in geometry is its half domain with the
+    symmetry line named "axis" (``meshes.with_axis``)."""
+    domain = _built_mesh(case, comm, reference)
+    g = case.geometry
+    return meshes.with_axis(domain) if g.axisymmetric and g.kind != "msh" else domain
+
+
+def _built_mesh(case: Case, comm: MPI.Comm,
+                reference: SectionReference | None) -> meshes.DomainMesh:
     g, m = case.geometry, case.mesh
     sizes = {"cell_size": m.cell_size, "wall_cell_size": m.wall_cell_size}
     if g.kind == "chute":
@@ -90,7 +107,7 @@ def build_mesh(case: Case, comm: MPI.Comm,
     return meshes.from_msh(comm, g.file, g.boundaries)
 
 
-def build_scene(case: Case, comm: MPI.Comm, reference: ChuteReference | None = None) -> Scene:
+def build_scene(case: Case, comm: MPI.Comm, reference: SectionReference | None = None) -> Scene:
     """Mesh and conditions of ``case``; a chute's 1D ``reference`` guides its mesh."""
     domain = build_mesh(case, comm, reference)
     names = set(domain.boundaries)
@@ -99,7 +116,8 @@ def build_scene(case: Case, comm: MPI.Comm, reference: ChuteReference | None = N
     flow_rate = None
     g = case.geometry
     symmetric = "symmetry" in names
-    width_factor = 2.0 if symmetric else 1.0
+    width_factor = circle_factor(case.material.grain_diameter) if g.axisymmetric \
+        else 2.0 if symmetric else 1.0
     if g.kind == "chute" or (g.kind == "msh" and case.flow is not None):
         mdot = case.flow.mass_flow_rate / width_factor
         developed = g.kind == "chute" and g.fully_developed
@@ -119,10 +137,13 @@ def build_scene(case: Case, comm: MPI.Comm, reference: ChuteReference | None = N
                 conditions[name] = condition
     if symmetric:
         conditions["symmetry"] = Symmetry(component=0)
+    if "axis" in names:
+        conditions["axis"] = Axis()
     conditions = {k: v for k, v in conditions.items() if k in names}
     outflow = tuple(k for k in ("outlet", "orifice") if k in conditions)
     inflow = tuple(k for k in ("inlet", "top") if k in conditions)
-    return Scene(domain, grains(case), conditions, flow_rate, width_factor, outflow, inflow)
+    return Scene(domain, grains(case), conditions, flow_rate, width_factor, outflow, inflow,
+                 g.axisymmetric)
 
 
 def outlet_pressure_floor(case: Case, scene: Scene) -> float:
@@ -148,6 +169,14 @@ def janssen_pressure(depth: np.ndarray, saturated: float, surcharge: float,
     return saturated * (1 - decay) + surcharge * decay
 
 
-def janssen_length(half_width: float, tan_delta: float) -> float:
-    """l = b / (K tan(delta)) with K = 1: the model's stress is isotropic in a steady plug."""
-    return half_width / tan_delta if tan_delta > 0 else math.inf
+def janssen_length(hydraulic_radius: float, tan_delta: float) -> float:
+    """l = R_h / (K tan(delta)) with K = 1 (the model's stress is isotropic in a steady
+    plug), R_h the section's area over its wetted perimeter (``hydraulic_radius``)."""
+    return hydraulic_radius / tan_delta if tan_delta > 0 else math.inf
+
+
+def hydraulic_radius(width: float, axisymmetric: bool) -> float:
+    """Area over wetted perimeter of a section of width W: W/2 for a slot between two
+    walls (per unit depth), W/4 for a round one (pi R^2 / (2 pi R) = R/2). Janssen's
+    saturated pressure is rho_b g R_h / tan(delta)."""
+    return 0.25 * width if axisymmetric else 0.5 * width

@@ -32,7 +32,7 @@ from solver.plan import Attempt, PlanOutcome, WarmStart, first, plan, run_plan
 from solver.progress import Progress
 from solver.quantities import (RegularizationError, check_free_openings, chute_diagnosis,
                                converged_summary, free_opening_pressures, mass_flows)
-from solver.reference import ChuteReference
+from solver.pipe_reference import SectionReference
 from solver.runs import chute_reference
 from solver.scenes import Scene, build_scene, outlet_pressure_floor
 from solver.snes import IterationEvent, NewtonOptions
@@ -57,7 +57,7 @@ class _Run:
     scene: Scene
     forms: GranularForms
     solver: ContinuationSolver
-    chute: ChuteReference | None
+    chute: SectionReference | None
     accurate_guess: bool            # the guess nearly solves the problem at the final eps
     guess_time_s: float
     events: list[IterationEvent] = field(default_factory=list)
@@ -162,7 +162,7 @@ def build_forms(case: Case, scene: Scene) -> GranularForms:
     options = dataclasses.replace(FormOptions.from_solver(case.solver),
                                   pressure_floor_hat=outlet_pressure_floor(case, scene))
     return build_problem(scene.domain, scene.grains, scene.boundary_conditions,
-                         scene.flow_rate, options=options)
+                         scene.flow_rate, options=options, axisymmetric=scene.axisymmetric)
 
 
 def _shortcut(run: _Run, warm_start: WarmStart | None, warm: dict[str, Any], say
