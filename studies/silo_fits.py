@@ -27,7 +27,8 @@ from postprocess.profiles import read_solution, sample_line, sample_points
 
 @dataclass(frozen=True)
 class BeverlooFit:
-    """W_dot = C rho_b sqrt(g) (D - k d)^1.5; ``rms``: relative rms misfit."""
+    """W_dot = C rho_b sqrt(g) (D - k d)^n, n = 3/2 (slot) or 5/2 (round orifice, kg/s);
+    ``rms``: relative rms misfit."""
 
     C: float
     k: float
@@ -49,12 +50,14 @@ def _shift_bound(D: np.ndarray, d: float) -> float:
     return 0.99 * float(np.min(D)) / d
 
 
-def beverloo_fit(D: np.ndarray, W: np.ndarray, rho_b: float, g: float, d: float) -> BeverlooFit:
-    """Least squares (relative residuals) of Beverloo's law with exponent 3/2: C and k."""
+def beverloo_fit(D: np.ndarray, W: np.ndarray, rho_b: float, g: float, d: float,
+                 exponent: float = 1.5) -> BeverlooFit:
+    """Least squares (relative residuals) of Beverloo's law with ``exponent`` (3/2 for a
+    slot, 5/2 for a round orifice): C and k."""
     D, W = np.asarray(D, dtype=float), np.asarray(W, dtype=float)
 
     def model(c: float, k: float) -> np.ndarray:
-        return c * rho_b * math.sqrt(g) * (D - k * d) ** 1.5
+        return c * rho_b * math.sqrt(g) * (D - k * d) ** exponent
 
     fit = least_squares(lambda q: model(*q) / W - 1, x0=(1.0, 1.0),
                         bounds=([0.0, -10.0], [np.inf, _shift_bound(D, d)]))

@@ -1,0 +1,71 @@
+"""Round flat-bottomed silo (cases/silo_axisymmetric.yaml) in (r, z): convergence, mass
+balance in kg/s for the whole circle, and the discharge's exponent against Beverloo's 3D
+law W = C rho_b sqrt(g) (D - k d)^(5/2) (DESIGN.md §3).
+
+Three round orifices D = 10, 15, 20 d on the coarse mesh of tests/test_silo.py (1 cm
+bulk cells, 1.25 mm along wall, floor and orifice), fill height H = 0.1 m. The free
+exponent n of W = A (D - k d)^n (A, k, n fitted, exact through 3 points) is the test: a
+planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver.case import Case, load_case
+from solver.simulate import run_case
+from studies.silo_fits import beverloo_fit, shifted_power_law_fit
+
+ROOT = Path(__file__).resolve().parents[1]
+CASE = ROOT / "cases" / "silo_axisymmetric.yaml"
+DIAMETERS = (0.010, 0.015, 0.020)
+
+
+def round_silo(orifice_diameter: float) -> Case:
+    data = load_case(CASE).model_dump(mode="json")
+    data["name"] = f"round_silo_D{orifice_diameter * 1e3:.0f}mm"
+    data["geometry"].update(orifice_width=orifice_diameter, height=0.1)
+    data["mesh"].update(cell_size=1.0e-2, wall_cell_size=1.25e-3)
+    data["output"] = {"vtk": False, "profiles": []}
+    return Case.model_validate(data)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[float, tuple[Case, dict]]:
+    results = {}
+    for diameter in DIAMETERS:
+        case = round_silo(diameter)
+        results[diameter] = (case, run_case(case, tmp_path_factory.mktemp(case.name)))
+    return results
+
+
+def test_converges_in_one_attempt(runs):
+    for case, summary in runs.values():
+        assert summary["status"] == "converged" and summary["attempts"] == 1, case.name
+        assert summary["mass_flow_rate_unit"] == "kg/s"
+
+
+def test_mass_balance(runs):
+    """What enters through the top leaves through the orifice (whole circle, to 1e-8)."""
+    for _, summary in runs.values():
+        assert summary["mass_flow_rate"] > 0
+        assert summary["mass_flow_in"] == pytest.approx(summary["mass_flow_rate"], rel=1e-8)
+        assert summary["mass_balance_relative_error"] <= 1e-8
+
+
+def test_beverloo_exponent(runs):
+    """The free exponent of W = A (D - k d)^n is within 0.3 of Beverloo's 5/2."""
+    case = next(iter(runs.values()))[0]
+    rho_b = case.material.grain_density * case.material.rheology.phi_max
+    g, d = case.gravity_magnitude, case.material.grain_diameter
+    D = np.array(DIAMETERS)
+    W = np.array([runs[diameter][1]["mass_flow_rate"] for diameter in DIAMETERS])
+    free = shifted_power_law_fit(D, W, d)
+    fixed = beverloo_fit(D, W, rho_b, g, d, exponent=2.5)
+    print(f"round silo: D = {D} m, W = {W} kg/s: free n = {free.n:.4f} (k = {free.k:.3f}); "
+          f"with n = 5/2: C = {fixed.C:.4f}, k = {fixed.k:.3f}, rms {fixed.rms:.2e}")
+    assert free.rms <= 1e-6
+    assert abs(free.n - 2.5) <= 0.3
