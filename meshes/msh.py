@@ -44,78 +44,93 @@ def from_msh(
     """Read a 2D gmsh mesh (planar in z) and name its boundaries.
 
     ``boundaries`` maps granflow names ("wall", "inlet", "outlet", "symmetry",
-    "floor", "orifice", "top") to the curve physical groups of the file to merge into
-    each, given by name (or by integer tag for unnamed groups). All surfaces of the
+    "floor", "orifice", "top", "axis") to the curve physical groups of the file to merge
+    into each, given by name (or by integer tag for unnamed groups). All surfaces of the
     file form the domain; physical groups not listed are ignored. Raises ValueError
     for an unknown or non-curve group (naming it and listing the file's groups) or a
     curve claimed by two granflow names; warns if some boundary facets stay untagged.
     """
     mapping = _normalize(boundaries)
     path = Path(path)
-
-    def build() -> dict[str, int]:
-        if not path.is_file():
-            raise FileNotFoundError(f"from_msh: no such mesh file: {path}")
-        try:
-            gmsh.merge(str(path))
-        except Exception as exc:
-            raise ValueError(f"from_msh: gmsh cannot read {path}: {exc}") from exc
-        if gmsh.model.getDimension() != 2:
-            raise ValueError(f"from_msh: {path} holds a {gmsh.model.getDimension()}D mesh; granflow needs 2D")
-        _, xyz, _ = gmsh.model.mesh.getNodes()
-        z = xyz[2::3]
-        if len(z) and np.ptp(z) > 1e-12 * max(np.ptp(xyz[0::3]), np.ptp(xyz[1::3]), 1e-300):
-            raise ValueError(f"from_msh: {path} is not a mesh in the xy-plane (z varies)")
-        found = [(d, t, gmsh.model.getPhysicalName(d, t)) for d, t in gmsh.model.getPhysicalGroups()]
-        by_key: dict[str | int, tuple[int, int]] = {}
-        for d, t, n in found:
-            if n:
-                by_key.setdefault(n, (d, t))
-            if d == 1:
-                by_key.setdefault(t, (d, t))
-        owner: dict[int, str] = {}
-        curves: dict[str, list[int]] = {}
-        for name, groups in mapping.items():
-            curves[name] = []
-            for g in groups:
-                if g not in by_key:
-                    raise ValueError(
-                        f"from_msh: {path} has no physical group {g!r} (asked for boundary {name!r}); "
-                        f"its physical groups are: {_describe(found) or 'none'}"
-                    )
-                d, t = by_key[g]
-                if d != 1:
-                    raise ValueError(
-                        f"from_msh: physical group {g!r} of {path} is not a curve group (dimension {d}); "
-                        f"boundary {name!r} needs curve groups; the file has: {_describe(found)}"
-                    )
-                for e in gmsh.model.getEntitiesForPhysicalGroup(1, t):
-                    e = int(e)
-                    if owner.setdefault(e, name) != name:
-                        raise ValueError(
-                            f"from_msh: curve {e} of {path} (group {g!r}) is claimed by both "
-                            f"{owner[e]!r} and {name!r}"
-                        )
-                    if e not in curves[name]:
-                        curves[name].append(e)
-        surfaces = [t for _, t in gmsh.model.getEntities(2)]
-        if not any(len(tags) for tags in gmsh.model.mesh.getElements(2)[1]):
-            raise ValueError(
-                f"from_msh: {path} holds no 2D cells; gmsh only writes the elements of physical "
-                "groups, so add a physical surface (or set Mesh.SaveAll = 1) before writing it"
-            )
-        for _, _, n in found:  # names outlive removePhysicalGroups()
-            if n:
-                gmsh.model.removePhysicalName(n)
-        gmsh.model.removePhysicalGroups()
-        for name, lines in curves.items():
-            gmsh.model.addPhysicalGroup(1, lines, BOUNDARY_IDS[name], name=name)
-        gmsh.model.addPhysicalGroup(2, surfaces, DOMAIN_ID, name="domain")
-        return {n: BOUNDARY_IDS[n] for n in sorted(curves, key=BOUNDARY_IDS.__getitem__)}
-
-    domain = build_on_root(comm, build)
+    domain = build_on_root(comm, lambda: _load_and_name(path, mapping))
     _warn_untagged(domain, path)
     return domain
+
+
+def _load_and_name(path: Path, mapping: dict[str, list[str | int]]) -> dict[str, int]:
+    """In the current gmsh model: read ``path``, check it, and replace its physical groups
+    by granflow's boundaries (``mapping``) and one domain; the boundary map."""
+    _merge(path)
+    found = [(d, t, gmsh.model.getPhysicalName(d, t)) for d, t in gmsh.model.getPhysicalGroups()]
+    curves = _curves(path, mapping, found)
+    surfaces = [t for _, t in gmsh.model.getEntities(2)]
+    if not any(len(tags) for tags in gmsh.model.mesh.getElements(2)[1]):
+        raise ValueError(
+            f"from_msh: {path} holds no 2D cells; gmsh only writes the elements of physical "
+            "groups, so add a physical surface (or set Mesh.SaveAll = 1) before writing it"
+        )
+    for _, _, n in found:  # names outlive removePhysicalGroups()
+        if n:
+            gmsh.model.removePhysicalName(n)
+    gmsh.model.removePhysicalGroups()
+    for name, lines in curves.items():
+        gmsh.model.addPhysicalGroup(1, lines, BOUNDARY_IDS[name], name=name)
+    gmsh.model.addPhysicalGroup(2, surfaces, DOMAIN_ID, name="domain")
+    return {n: BOUNDARY_IDS[n] for n in sorted(curves, key=BOUNDARY_IDS.__getitem__)}
+
+
+def _merge(path: Path) -> None:
+    """gmsh.merge the file; ValueError unless it is a readable 2D mesh in the xy-plane."""
+    if not path.is_file():
+        raise FileNotFoundError(f"from_msh: no such mesh file: {path}")
+    try:
+        gmsh.merge(str(path))
+    except Exception as exc:
+        raise ValueError(f"from_msh: gmsh cannot read {path}: {exc}") from exc
+    if gmsh.model.getDimension() != 2:
+        raise ValueError(f"from_msh: {path} holds a {gmsh.model.getDimension()}D mesh; granflow needs 2D")
+    _, xyz, _ = gmsh.model.mesh.getNodes()
+    z = xyz[2::3]
+    if len(z) and np.ptp(z) > 1e-12 * max(np.ptp(xyz[0::3]), np.ptp(xyz[1::3]), 1e-300):
+        raise ValueError(f"from_msh: {path} is not a mesh in the xy-plane (z varies)")
+
+
+def _curves(path: Path, mapping: dict[str, list[str | int]],
+            found: list[tuple[int, int, str]]) -> dict[str, list[int]]:
+    """The gmsh curves of each granflow boundary, from the file's physical groups
+    ``found`` (dimension, tag, name); ValueError for an unknown or non-curve group or a
+    curve claimed twice."""
+    by_key: dict[str | int, tuple[int, int]] = {}
+    for d, t, n in found:
+        if n:
+            by_key.setdefault(n, (d, t))
+        if d == 1:
+            by_key.setdefault(t, (d, t))
+    owner: dict[int, str] = {}
+    curves: dict[str, list[int]] = {}
+    for name, groups in mapping.items():
+        curves[name] = []
+        for g in groups:
+            if g not in by_key:
+                raise ValueError(
+                    f"from_msh: {path} has no physical group {g!r} (asked for boundary {name!r}); "
+                    f"its physical groups are: {_describe(found) or 'none'}"
+                )
+            d, t = by_key[g]
+            if d != 1:
+                raise ValueError(
+                    f"from_msh: physical group {g!r} of {path} is not a curve group (dimension {d}); "
+                    f"boundary {name!r} needs curve groups; the file has: {_describe(found)}"
+                )
+            for e in map(int, gmsh.model.getEntitiesForPhysicalGroup(1, t)):
+                if owner.setdefault(e, name) != name:
+                    raise ValueError(
+                        f"from_msh: curve {e} of {path} (group {g!r}) is claimed by both "
+                        f"{owner[e]!r} and {name!r}"
+                    )
+                if e not in curves[name]:
+                    curves[name].append(e)
+    return curves
 
 
 def _warn_untagged(domain: DomainMesh, path: Path) -> None:
