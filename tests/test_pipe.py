@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -178,3 +179,21 @@ def test_axisymmetric_msh_scene(tmp_path):
     data["geometry"].update(file=str(full), boundaries={"wall": ["wall"]})
     with pytest.raises(CaseError, match="round.yaml: geometry.file: an axisymmetric mesh"):
         validate_case(data, "round.yaml")
+
+
+@pytest.mark.skipif(shutil.which("pvpython") is None, reason="ParaView's pvpython not installed")
+def test_paraview_revolves_the_half_plane(tmp_path):
+    """The README's ParaView recipe (studies/paraview_revolve.py: Extract Surface, Transform
+    Rotate (90, 0, 0), Rotational Extrusion) turns the pipe's (r, z) solution.pvd into the
+    pipe itself: a cylinder of diameter W and length L about ParaView's z axis."""
+    case = load_case(CASE)
+    run_case(case, tmp_path / "run")
+    script = ROOT / "studies" / "paraview_revolve.py"
+    result = subprocess.run(["pvpython", "--force-offscreen-rendering", str(script),
+                             str(tmp_path / "run" / "solution.pvd")],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    line = next(t for t in result.stdout.splitlines() if t.startswith("bounds"))
+    bounds = json.loads(line.removeprefix("bounds "))
+    R, L = 0.5 * case.geometry.width, case.geometry.length
+    np.testing.assert_allclose(bounds, [-R, R, -R, R, 0.0, L], atol=1e-7)
