@@ -12,7 +12,8 @@ from scipy.optimize import brentq
 
 from conftest import JOP, jop
 from solver.pipe_reference import (PipeReference, exact_pipe, pipe_no_slip_capacity,
-                                   pipe_threshold_mass_flow_rate, quasistatic_pipe)
+                                   pipe_threshold_mass_flow_rate, quasistatic_pipe,
+                                   regularised_pipe)
 from solver.rheology import Rheology, RheologyError
 
 PIPE = {"grain_diameter": 1e-3, "grain_density": 2500.0, "gravity": 9.81, "radius": 0.025}
@@ -243,3 +244,34 @@ def test_no_slip_capacity_is_the_largest_stuck_flow_rate():
         assert mass_flow_by_quadrature(other) < 0.9999 * capacity
     assert near.wall_friction < peak.wall_friction < rheology.G(1e-3)
     assert mass_flow_by_quadrature(peak) == pytest.approx(capacity, rel=1e-10)
+
+
+@pytest.mark.parametrize("factor", [2.0, 0.5])       # slip and stuck branches
+def test_regularised_pipe_tends_to_exact(factor):
+    """The regularised pipe (the 2D solver's law in the fully developed pipe, its initial
+    guess) tends to the exact one linearly in eps (eps_u = 10 eps, the defaults' ratio);
+    its flow rate, by Gauss quadrature of 2 pi rho_p int phi u r dr on core and band, is the
+    imposed one at every eps; its jammed core creeps by u(0) - u(r_s) -> eps r_s (the
+    stress ratio grows linearly in r in a core of uniform phi, as in the slot)."""
+    rheology = jop()
+    threshold = pipe_threshold_mass_flow_rate(rheology, tan_delta=TAN25, **PIPE)
+    ref = exact_pipe(rheology, tan_delta=TAN25, mass_flow_rate=factor * threshold, **PIPE)
+    r = np.linspace(0.0, R, 2001)
+    errors = []
+    for eps_hat in (1e-5, 1e-6):
+        eps = eps_hat * math.sqrt(G / PIPE["grain_diameter"])
+        reg = regularised_pipe(ref, eps=eps, eps_u=10 * eps_hat * math.sqrt(G * 1e-3),
+                               pressure_floor=1e-2 * RHO * G * 1e-3, inertial_number_cap=1.5)
+        errors.append(np.max(np.abs(reg.velocity(r) - ref.velocity(r))) / ref.velocity(0.0))
+        flow = 2 * math.pi * RHO * split_integral(
+            ref, lambda x: reg.solid_fraction(x) * reg.velocity(x) * x, R)
+        assert flow == pytest.approx(ref.mass_flow_rate, rel=1e-8)
+        assert reg.pressure == pytest.approx(ref.pressure, rel=10 * eps_hat)
+        creep = reg.velocity(0.0) - reg.velocity(ref.yield_radius)
+        assert creep == pytest.approx(eps * ref.yield_radius, rel=0.05)
+        if ref.branch == "stuck":       # the wall creeps at ~eps_u instead of sticking
+            assert 0 < reg.slip_velocity < 100 * eps_hat * math.sqrt(G * 1e-3)
+        else:
+            assert reg.slip_velocity == pytest.approx(ref.slip_velocity, rel=10 * eps_hat)
+    assert errors[-1] < 1e-4
+    assert 7 < errors[0] / errors[1] < 13              # first order in eps
