@@ -47,8 +47,8 @@ Boundary conditions (``solver.conditions``, one per named boundary of the mesh):
 * ``Axis`` (axisymmetric): u_r = 0 on r = 0 (Dirichlet); no traction condition.
 
 Planar or axisymmetric (``solver.coordinates``): the terms are written once with the
-coordinates' gradient (3x3 with the hoop rate u_r / r in (r, z)), identity, vectors and
-measures (r dr dz, weighted by r / d); in the planar case these are UFL's own.
+coordinates' gradient (eq. cyl there: 3x3 with the hoop rate u_r / r in (r, z)), identity,
+vectors and measures (r dr dz, weighted by r / d); in the planar case UFL's own.
 
 The residual blocks are divided by rho_p |g| d^2 (momentum) and rho_p sqrt(|g| d) d
 (mass, flow rate), so that the Newton residual norm is dimensionless and balanced. Every
