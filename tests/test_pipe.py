@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from meshes import silo as silo_mesh
+from postprocess.flux import profile_flux
 from solver.case import Case, CaseError, load_case, validate_case
 from solver.coordinates import circle_factor
 from solver.conditions import Axis
@@ -101,9 +102,12 @@ def test_pipe_matches_1d(runs, name):
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_mass_flow_rate_is_the_whole_circle(runs, name):
-    """summary mass_flow_rate is the imposed Mdot in kg/s (2 pi int rho u.n r), in = out."""
-    case, summary, _ = runs[name]
+    """summary mass_flow_rate is the imposed Mdot in kg/s (2 pi int rho u.n r), in = out;
+    postprocess.flux integrates the same over the mid section's profile (401 points)."""
+    case, summary, out = runs[name]
     assert summary["mass_flow_rate_unit"] == "kg/s"
+    section = profile_flux(read_profile(out / "profile_mid.csv"), 2500.0, axisymmetric=True)
+    assert section == pytest.approx(case.flow.mass_flow_rate, rel=1e-4)
     assert summary["mass_flow_rate"] == pytest.approx(case.flow.mass_flow_rate, rel=1e-8)
     assert summary["mass_flow_in"] == pytest.approx(summary["mass_flow_rate"], rel=1e-8)
     assert summary["wall_normal_velocity_rms"] <= 1e-6 * reference_of(case).velocity(0.0)
