@@ -545,11 +545,16 @@ def _check_half_plane(msh: Path, where: str) -> None:
                          f"x = r >= 0; {msh} reaches x = {points[:, 0].min():.4g} m"])
 
 
-def _axisymmetric_checks(case: Case) -> list[str]:
-    """An (r, z) case: gravity along the axis, profile lines in the half plane r >= 0."""
-    errors = []
-    if case.gravity[0] != 0:
+def _alignment_checks(case: Case) -> list[str]:
+    """Gravity along the walls of a fully developed chute and along the axis of an (r, z)
+    case; an (r, z) case's profile lines in the half plane r >= 0."""
+    geometry, errors = case.geometry, []
+    if geometry.kind == "chute" and geometry.fully_developed and case.gravity[0] != 0:
+        errors.append("gravity: a fully developed chute needs gravity along the walls (g_x = 0)")
+    elif geometry.axisymmetric and case.gravity[0] != 0:
         errors.append("gravity: an axisymmetric case needs gravity along the axis (g_x = 0)")
+    if not geometry.axisymmetric:
+        return errors
     for i, line in enumerate(case.output.profiles):
         for end in ("start", "end"):
             if getattr(line, end)[0] < 0:
@@ -588,10 +593,7 @@ def physical_checks(case: Case) -> tuple[list[str], list[str]]:
             warnings.append(f"{where}: tan(delta) = {wall.tan_delta:.4g} <= mu_s = "
                             f"{rheology.G_jammed:.4g}: the material slides as a plug, unsheared")
     geometry = case.geometry
-    if geometry.kind == "chute" and geometry.fully_developed and case.gravity[0] != 0:
-        errors.append("gravity: a fully developed chute needs gravity along the walls (g_x = 0)")
-    elif geometry.axisymmetric:
-        errors += _axisymmetric_checks(case)
+    errors += _alignment_checks(case)
     if geometry.kind != "msh":
         smallest = min(getattr(geometry, k) for k in ("width", "length", "height", "orifice_width",
                                                       "outlet_width") if hasattr(geometry, k))

@@ -27,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import dolfinx_solver  # noqa: E402,F401  (MPI before dolfinx)
+
 import mms  # noqa: E402
 import mms_axisymmetric as ma  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402

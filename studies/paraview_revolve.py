@@ -13,8 +13,17 @@ renders nothing (no display needed: pvpython --force-offscreen-rendering).
 
 import sys
 
-from paraview.simple import (ColorBy, ExtractSurface, GetActiveViewOrCreate, OpenDataFile,
-                             ResetCamera, RotationalExtrusion, SaveScreenshot, Show, Transform)
+from paraview.simple import (
+    ColorBy,
+    ExtractSurface,
+    GetActiveViewOrCreate,
+    OpenDataFile,
+    ResetCamera,
+    RotationalExtrusion,
+    SaveScreenshot,
+    Show,
+    Transform,
+)
 
 
 def revolve(solution: str, angle: float):

@@ -42,19 +42,19 @@ tests/mms.py ("dirichlet", "inflow", "traction", "coulomb"); the axis is an ``Ax
 
 from __future__ import annotations
 
+import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
+
 import math
 import time
 from dataclasses import dataclass
 
-import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
-
 import gmsh
+import mms
 import numpy as np
 import ufl
 from dolfinx import fem
 from mpi4py import MPI
 
-import mms
 from meshes import BOUNDARY_IDS, DomainMesh
 from meshes.session import build_on_root
 from solver import forms as gf

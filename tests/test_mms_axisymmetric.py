@@ -17,15 +17,15 @@ the bulk and 3.00 / 2.00 / 2.02 with the Coulomb wall (u.n on the wall at rate 3
 
 from __future__ import annotations
 
-import dataclasses
-
 import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
 
-import pytest
-from mpi4py import MPI
+import dataclasses
 
 import mms
 import mms_axisymmetric as ma
+import pytest
+from mpi4py import MPI
+
 from solver import forms as gf
 from solver.case import SolverOptions
 from solver.snes import NewtonOptions

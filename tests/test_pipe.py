@@ -23,8 +23,8 @@ import pytest
 from meshes import silo as silo_mesh
 from postprocess.flux import profile_flux
 from solver.case import Case, CaseError, load_case, validate_case
-from solver.coordinates import circle_factor
 from solver.conditions import Axis
+from solver.coordinates import circle_factor
 from solver.output import read_profile
 from solver.pipe_reference import exact_pipe, pipe_threshold_mass_flow_rate
 from solver.scenes import build_scene
