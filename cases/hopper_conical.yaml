@@ -30,8 +30,3 @@ output:
     - {name: axis, start: [0.0, 0.0], end: [0.0, 0.2], points: 401}
     - {name: mid, start: [0.0, 0.1], end: [0.05, 0.1], points: 201}
     - {name: throat, start: [0.0, 0.02], end: [0.02154700538, 0.02], points: 101}
-solver:
-  regularization:
-    pressure_floor: 1.0       # as the planar hopper
-    shear_rate_eps: 1.0e-5    # as the planar hopper (cases/hopper.yaml: 1e-6 stalls there)
-    slip_eps: 1.0e-4

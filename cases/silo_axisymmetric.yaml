@@ -32,6 +32,3 @@ output:
     - {name: axis, start: [0.0, 0.0], end: [0.0, 0.2], points: 401}
     - {name: wall, start: [0.05, 0.0], end: [0.05, 0.2], points: 401}
     - {name: mid, start: [0.0, 0.1], end: [0.05, 0.1], points: 201}
-solver:
-  regularization:
-    pressure_floor: 1.0       # p_floor = rho_p g d, as the planar silo

@@ -16,11 +16,16 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
-                      model_validator)
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from solver.rheology import (POULIQUEN_F, POULIQUEN_F_INVERSE, POULIQUEN_G, Rheology,
-                             RheologyError, compile_expression)
+from solver.rheology import (
+    POULIQUEN_F,
+    POULIQUEN_F_INVERSE,
+    POULIQUEN_G,
+    Rheology,
+    RheologyError,
+    compile_expression,
+)
 
 Positive = Annotated[float, Field(gt=0)]
 
@@ -30,7 +35,10 @@ def _field(default: Any = ..., description: str = "", unit: str = "-", **kw: Any
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Unknown keys and non-finite numbers (.inf, .nan, also inside lists and mappings) are
+    errors: no key of a case means anything at infinity."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class RheologyModel(_Strict):
@@ -232,6 +240,10 @@ class Flow(_Strict):
                                    "kg/(m s)", ge=0)
 
 
+MAX_CELLS = 500_000
+"""Default ``mesh.max_cells`` (see its description; ``solver.resources`` has the figures)."""
+
+
 class Mesh(_Strict):
     cell_size: Positive = _field(1.0e-3, "bulk cell size", "m")
     wall_cell_size: Positive = _field(2.5e-4, "cell size at walls (and orifice edges)", "m")
@@ -242,6 +254,11 @@ class Mesh(_Strict):
         "band plus a margin, at most W/2)", "m")
     align_to_yield_line: bool = _field(True, "fully developed chutes: put a mesh line where the "
                                        "1D solution yields (the velocity profile's kink)")
+    max_cells: int = _field(
+        MAX_CELLS, "bound on the mesh's cells, estimated from the sizes before meshing (a .msh "
+        "file's are counted); above it the case is invalid. The default needs about 12 GB "
+        "(P2/P1: 4.7 unknowns per cell, 5.3 kB per unknown with MUMPS): half of a 24 GB "
+        "machine, room for a second rank's overhead", ge=1)
 
     @model_validator(mode="after")
     def _sizes(self) -> Mesh:
@@ -281,11 +298,12 @@ class Continuation(_Strict):
     step_decades: Positive = _field(0.5, "first and largest continuation step, in decades of eps")
     min_step_decades: Positive = _field(1.0 / 32, "smallest step tried after failed steps before "
                                         "giving up")
-    max_stages: int = _field(40, "bound on continuation stages (failed ones included)", ge=1)
+    max_stages: int = _field(40, "bound on continuation stages (failed ones included)", ge=1,
+                             le=10_000)
     grow: float = _field(2.0, "factor on the step after an easy stage", gt=1)
     shrink: float = _field(0.5, "factor on the step after a failed stage", gt=0, lt=1)
     easy_iterations: int = _field(6, "a stage with at most this many Newton iterations is easy",
-                                  ge=1)
+                                  ge=1, le=10_000)
     backoff_decades: Positive = _field(1.0, "if the very first stage fails, start this many "
                                        "decades of eps higher")
     max_backoff_decades: float = _field(2.0, "at most this many decades above `start`", ge=0)
@@ -300,7 +318,7 @@ class Continuation(_Strict):
 class Newton(_Strict):
     """Each stage: PETSc SNES newtonls with a line search, LU by MUMPS."""
 
-    max_iterations: int = _field(25, "Newton iterations per continuation stage", ge=1)
+    max_iterations: int = _field(25, "Newton iterations per continuation stage", ge=1, le=10_000)
     rtol: Positive = _field(1.0e-12, "relative (dimensionless) residual tolerance")
     atol: Positive = _field(1.0e-9, "absolute (dimensionless) residual tolerance")
     step_tolerance: Positive = _field(1.0e-7, "converged when no unknown changes by more than "
@@ -319,10 +337,11 @@ class Newton(_Strict):
     step_test_residual: Positive = _field(
         1.0e-4, "the step tests apply only below this dimensionless residual")
     min_lambda: Positive = _field(1.0e-6, "smallest line-search step, relative to the Newton step")
-    mumps_workspace_percent: int = _field(100, "MUMPS workspace increase (ICNTL(14))", ge=0)
+    mumps_workspace_percent: int = _field(100, "MUMPS workspace increase (ICNTL(14))", ge=0,
+                                          le=100_000)
     direct_max_iterations: int = _field(
         10, "iterations allowed at the final eps from an accurate guess (the regularised 1D "
-        "chute needs 5) before the continuation takes over", ge=1)
+        "chute needs 5) before the continuation takes over", ge=1, le=10_000)
 
 
 class LoadContinuation(_Strict):
@@ -332,7 +351,7 @@ class LoadContinuation(_Strict):
     first_step: Positive = _field(0.25, "first step in t (the load's fraction of the way)")
     max_step: Positive = _field(0.5, "largest step in t")
     min_step: Positive = _field(1.0 / 256, "smallest step in t before giving up")
-    max_stages: int = _field(60, "bound on the stages of the load walk", ge=1)
+    max_stages: int = _field(60, "bound on the stages of the load walk", ge=1, le=10_000)
     surcharge_eps_hat: Positive = _field(
         1.0e-4, "developing chute: eps_hat at which the surcharge is walked (the plug is "
         "rigid there; at larger eps it creeps in the ill-posed range and Newton stalls)")
@@ -375,6 +394,10 @@ class SolverOptions(_Strict):
         1.0e-3, "relative accuracy asked of a computed discharge rate (silo, hopper): the eps "
         "walk ends once the rate's remaining change in eps, extrapolated from the last stages, "
         "is below it (summary regularization); null: walk to regularization.shear_rate_eps")
+    error_estimate: bool = _field(
+        True, "computed discharge rates (silo, hopper): estimate the rate's error from the same "
+        "case on a mesh twice as coarse (first order) plus the regularisation's remaining "
+        "change (summary mass_flow_rate_error_estimate); a second, cheaper solve")
     time_limit_s: Positive = _field(3600.0, "wall-time bound of the Newton/continuation walk; "
                                     "past it the run fails (exit 3)", "s")
 
@@ -389,6 +412,9 @@ class Profile(_Strict):
 class Output(_Strict):
     dir: Path | None = _field(None, "output folder (default results/<name>); `--out` overrides")
     vtk: bool = _field(True, "write solution.pvd")
+    pictures: bool = _field(True, "write fields.png beside solution.pvd (needs vtk): speed, "
+                            "pressure, solid fraction and inertial number; `granflow plot "
+                            "RUN_DIR` redraws it")
     profiles: list[Profile] = _field([], "lines along which profile_<name>.csv is sampled")
 
     @field_validator("profiles")
@@ -450,6 +476,17 @@ class CaseError(Exception):
         self.problems = problems
 
 
+class InvalidInput(ValueError):
+    """A validated case that cannot be run as given (exit 2): an output folder that cannot
+    be created, a .msh file gmsh cannot read, a mesh above ``mesh.max_cells``. Found only
+    when the run starts; ``case_key`` names the key to blame, and the command line puts
+    the case file in front, as for ``CaseError``."""
+
+    def __init__(self, case_key: str, message: str) -> None:
+        super().__init__(message)
+        self.case_key = case_key
+
+
 def _key_path(loc: tuple[Any, ...]) -> str:
     parts: list[str] = []
     for item in loc:
@@ -474,12 +511,40 @@ def _split_key(error: dict[str, Any]) -> tuple[tuple[Any, ...], str]:
     return loc, message
 
 
+_UNION_MEMBERS = ("str", "int", "float", "bool")
+"""Location tags pydantic adds for the members of a union (``solver.petsc_options`` values)."""
+
+
+def _problems(err: ValidationError, where: str) -> list[str]:
+    """One line per key path, ``"<where>: <key.path>: <problem>"``; the members of a union
+    (``solver.petsc_options`` values) fail together but are one problem."""
+    groups: dict[str, list[tuple[dict[str, Any], str, bool]]] = {}
+    for error in err.errors():
+        loc, message = _split_key(error)
+        member = bool(loc) and loc[-1] in _UNION_MEMBERS
+        groups.setdefault(_key_path(loc[:-1] if member else loc), []).append(
+            (error, message, member))
+    return [f"{where}: {path}: {_group_message(items)}" for path, items in groups.items()]
+
+
+def _group_message(items: list[tuple[dict[str, Any], str, bool]]) -> str:
+    """The problems at one key path; a failed union says what it accepts."""
+    error, _, member = items[0]
+    if not member:
+        return "; ".join(dict.fromkeys(message for _, message, _ in items))
+    finite = any(e["type"] == "finite_number" for e, _, _ in items)
+    accepted = "a finite number" if finite else "a string, a number or true/false"
+    return f"must be {accepted} (got {error['input']!r})"
+
+
 def _message(error: dict[str, Any]) -> str:
     kind, msg = error["type"], error["msg"]
     if kind == "extra_forbidden":
         return "unknown key"
     if kind == "missing":
         return "required key is missing"
+    if kind == "int_parsing_size":
+        return f"too large for an integer (got {error['input']!r})"
     if kind == "union_tag_invalid":
         return f"unknown kind {error['input'].get('kind')!r}; expected chute, silo, hopper or msh"
     if kind == "union_tag_not_found":
@@ -513,11 +578,7 @@ def validate_case(data: dict[str, Any], where: str, folder: Path = Path(".")) ->
     try:
         case = Case.model_validate(data)
     except ValidationError as err:
-        problems = []
-        for error in err.errors():
-            loc, message = _split_key(error)
-            problems.append(f"{where}: {_key_path(loc)}: {message}")
-        raise CaseError(problems) from None
+        raise CaseError(_problems(err, where)) from None
     if isinstance(case.geometry, MshGeometry):
         msh = case.geometry.file if case.geometry.file.is_absolute() else folder / case.geometry.file
         if not msh.is_file():
@@ -569,7 +630,7 @@ def physical_checks(case: Case) -> tuple[list[str], list[str]]:
     warnings: list[str] = []
     rheology = case.material.rheology.build()
     for problem in rheology.check():
-        errors.append(f"material.rheology: {problem}")
+        errors.append(f"material.rheology.{problem}")
     if errors:
         return errors, warnings
     if case.material.rheology.model == "custom" and rheology.F_inverse_source is None:
@@ -595,12 +656,30 @@ def physical_checks(case: Case) -> tuple[list[str], list[str]]:
     geometry = case.geometry
     errors += _alignment_checks(case)
     if geometry.kind != "msh":
-        smallest = min(getattr(geometry, k) for k in ("width", "length", "height", "orifice_width",
-                                                      "outlet_width") if hasattr(geometry, k))
-        if case.mesh.wall_cell_size > 0.5 * smallest:
-            errors.append(f"mesh.wall_cell_size: {case.mesh.wall_cell_size} m does not resolve the "
-                          f"geometry (smallest dimension {smallest} m)")
-        if case.material.grain_diameter > 0.5 * smallest:
-            warnings.append("material.grain_diameter: grains are not small against the geometry; "
-                            "the continuum model is doubtful")
+        _mesh_checks(case, errors, warnings)
     return errors, warnings
+
+
+def _mesh_checks(case: Case, errors: list[str], warnings: list[str]) -> None:
+    """Mesh sizes against a built-in geometry, and the cells they ask for
+    (``solver.resources``): a size typo must not start an hours-long meshing."""
+    from solver.resources import estimate
+
+    geometry, mesh = case.geometry, case.mesh
+    sizes = [getattr(geometry, k) for k in ("width", "length", "height", "orifice_width",
+                                            "outlet_width") if hasattr(geometry, k)]
+    smallest, largest = min(sizes), max(sizes)
+    if mesh.wall_cell_size > 0.5 * smallest:
+        errors.append(f"mesh.wall_cell_size: {mesh.wall_cell_size} m does not resolve the "
+                      f"geometry (smallest dimension {smallest} m)")
+    elif mesh.cell_size > largest:
+        errors.append(f"mesh.cell_size: {mesh.cell_size} m is larger than the geometry "
+                      f"(largest dimension {largest} m)")
+    else:
+        excess = estimate(case).excess(mesh.max_cells)
+        if excess:
+            errors.append(f"mesh: cell_size {mesh.cell_size:g} m and wall_cell_size "
+                          f"{mesh.wall_cell_size:g} m give {excess}")
+    if case.material.grain_diameter > 0.5 * smallest:
+        warnings.append("material.grain_diameter: grains are not small against the geometry; "
+                        "the continuum model is doubtful")

@@ -70,10 +70,19 @@ import ufl
 from dolfinx import fem
 from dolfinx.fem.forms import derivative_block
 
-from solver.dual import DualStress
-from solver.conditions import (Axis, BoundaryCondition, CoulombWall, FlowRate, Grains,
-                               LoadPath, NoSlipWall, Opening, Symmetry)
+from solver.conditions import (
+    Axis,
+    BoundaryCondition,
+    CoulombWall,
+    FlowRate,
+    Grains,
+    LoadPath,
+    NoSlipWall,
+    Opening,
+    Symmetry,
+)
 from solver.coordinates import Coordinates
+from solver.dual import DualStress
 from solver.regularization import RegularisedLaw, Scales
 from solver.rheology import PARAMETER_NAMES
 from solver.wellposedness import barker_gray_ufl, ill_posed_ufl
@@ -270,12 +279,14 @@ class _Terms:
     direction: Any = None       # S of the deviatoric stress p_+ G S (None: 2 D(u) / |gamma_dot|_eps)
 
     def sigma(self) -> Any:
-        """sigma = -p I + p_+ G S, eq. (mod3) with the viscosity (eta2): S = 2 D(u) /
-        |gamma_dot|_eps, or the primal-dual Jacobian's S (``DualStress``)."""
+        """sigma = -p I + 2 eta D(u), eq. (mod3) with the viscosity (eta2), D(u) of the
+        coordinates (3x3 with the hoop rate in (r, z)); with the primal-dual Jacobian's
+        direction S (``DualStress``), -p I + p_+ G S."""
         f, coordinates = self.fields, self.coordinates
-        S = self.direction if self.direction is not None \
-            else 2 * coordinates.strain_rate(self.u) / f["regularized_shear_rate"]
-        return -self.p * coordinates.identity() + f["floored_pressure"] * f["friction"] * S
+        identity = coordinates.identity()
+        if self.direction is None:
+            return -self.p * identity + 2 * f["viscosity"] * coordinates.strain_rate(self.u)
+        return -self.p * identity + f["floored_pressure"] * f["friction"] * self.direction
 
 
 def _constitutive_fields(law: RegularisedLaw, coordinates: Coordinates, u: Any, p: Any

@@ -8,12 +8,12 @@ import numpy as np
 from mpi4py import MPI
 
 from solver.case import Case
-from solver.rheology import RheologyError
 from solver.conditions import LoadPath, LoadSteps
 from solver.forms import GranularForms
 from solver.pipe_reference import PipeReference, SectionReference, regularised_pipe
-from solver.regularization import Scales
 from solver.reference import RegularisedChute, regularised_chute
+from solver.regularization import Scales
+from solver.rheology import RheologyError
 from solver.scenes import Scene, hydraulic_radius, janssen_length, janssen_pressure
 
 

@@ -47,11 +47,19 @@ from numpy.polynomial.chebyshev import chebint, chebpts1, chebvander
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from solver.reference import (ChuteReference, FrictionProfiles, QuasistaticChute,
-                              RegularisedChute,
-                              RegularisedChuteProblem, adaptive_chebyshev, check_wall,
-                              chebyshev_interpolant, largest_friction, quasistatic_chute,
-                              solve_regularised)
+from solver.reference import (
+    ChuteReference,
+    FrictionProfiles,
+    QuasistaticChute,
+    RegularisedChute,
+    RegularisedChuteProblem,
+    adaptive_chebyshev,
+    chebyshev_interpolant,
+    check_wall,
+    largest_friction,
+    quasistatic_chute,
+    solve_regularised,
+)
 from solver.regularization import RegularisedLaw
 from solver.rheology import Rheology, RheologyError
 

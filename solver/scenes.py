@@ -26,10 +26,18 @@ from mpi4py import MPI
 
 import meshes
 from solver.case import Case, Wall
-from solver.pipe_reference import SectionReference
-from solver.conditions import (Axis, BoundaryCondition, CoulombWall, FlowRate, Grains,
-                               NoSlipWall, Opening, Symmetry)
+from solver.conditions import (
+    Axis,
+    BoundaryCondition,
+    CoulombWall,
+    FlowRate,
+    Grains,
+    NoSlipWall,
+    Opening,
+    Symmetry,
+)
 from solver.coordinates import circle_factor
+from solver.pipe_reference import SectionReference
 
 
 @dataclass
@@ -43,6 +51,12 @@ class Scene:
     outflow: tuple[str, ...]         # boundaries the grains leave through
     inflow: tuple[str, ...]          # boundaries the grains may enter through
     axisymmetric: bool               # (r, z) half plane
+
+    @property
+    def half_domain(self) -> bool:
+        """The solved domain is half of the whole, mirrored about x = 0 to show it: a
+        symmetry line's half, or the (r, z) half plane of a body of revolution."""
+        return self.axisymmetric or "symmetry" in self.boundary_conditions
 
     @property
     def free_outlets(self) -> tuple[str, ...]:

@@ -10,6 +10,8 @@ and VTK output. Every failure is written through ``OutputFolder.fail`` and raise
 
 from __future__ import annotations
 
+import solver.environment  # noqa: F401  (MPI before dolfinx)
+
 import csv
 import dataclasses
 import math
@@ -18,21 +20,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import solver.environment  # noqa: F401  (MPI before dolfinx)
 import numpy as np
 from mpi4py import MPI
 
+from postprocess.pictures import draw_staged
 from solver.case import Case
 from solver.fields import interpolate, output_spaces, sample, write_vtk
 from solver.forms import FormOptions, GranularForms, build_problem
 from solver.guess import initial_guess
 from solver.newton import ContinuationSolver, EpsSchedule, SolveResult
 from solver.output import OutputFolder, profile_points, write_profile
+from solver.pipe_reference import SectionReference
 from solver.plan import Attempt, PlanOutcome, WarmStart, first, plan, run_plan
 from solver.progress import Progress
-from solver.quantities import (RegularizationError, check_free_openings, chute_diagnosis,
-                               converged_summary, free_opening_pressures, mass_flows)
-from solver.pipe_reference import SectionReference
+from solver.quantities import (
+    RegularizationError,
+    check_free_openings,
+    chute_diagnosis,
+    converged_summary,
+    free_opening_pressures,
+    mass_flows,
+)
+from solver.resources import check_resources
 from solver.runs import chute_reference
 from solver.scenes import Scene, build_scene, outlet_pressure_floor
 from solver.snes import IterationEvent, NewtonOptions
@@ -108,8 +117,10 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     progress = progress or Progress()
     say = progress.on_message or (lambda text: None)
     start = time.perf_counter()
+    resources = check_resources(case, comm)     # InvalidInput above mesh.max_cells
     folder = OutputFolder(directory, comm)
     folder.prepare()
+    say(resources.describe(case.mesh.max_cells))
     run = _set_up(case, comm, progress, say)
     try:
         warm: dict[str, Any] = {"used": False}
@@ -134,11 +145,57 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     summary = {"status": "converged", "solver": "fem", **base,
                **converged_summary(case, run.forms, run.scene,
                                    run.chute if run.fully_developed_chute else None)}
+    summary.update(_error_estimate(run, summary["mass_flow_rate"], one_solve, progress))
     _write_results(case, fields, folder, comm)
+    if case.output.vtk and case.output.pictures:    # fields.png beside solution.pvd
+        say(draw_staged(folder.path("solution.pvd"), run.scene.half_domain, comm))
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")
     folder.publish(summary if comm.rank == 0 else {})
     return summary, solution
+
+
+MESH_SAFETY = 3.0
+"""Safety factor of a two-grid error estimate with an assumed order (Roache's grid
+convergence index): the silo's rate converges at an observed order of 1.4 from the case
+mesh on, but the coarser mesh of the pair is not in that range yet
+(docs/silo/error_estimate.md)."""
+
+
+def _error_estimate(run: _Run, rate: float, one_solve: float, progress: Progress
+                    ) -> dict[str, Any]:
+    """summary.json ``mass_flow_rate_error_estimate`` of a computed discharge rate: Roache's
+    grid convergence index of the mesh pair h, 2h (both cell sizes x 2, walked to the same
+    final eps), MESH_SAFETY |Q_h - Q_2h| / (2^p - 1) with the order p = 1 that the outlet's
+    floor ~ h allows, plus the regularisation's remaining change (``RegularizationError``). Empty where the rate is
+    imposed or ``solver.error_estimate`` is off; None with the reason if the coarse solve
+    fails."""
+    if not run.rate_is_a_result or not run.case.solver.error_estimate:
+        return {}
+    if progress.on_message:
+        progress.on_message("error estimate: the same case on a mesh twice as coarse")
+    data = run.case.model_dump(mode="json")
+    data["mesh"].update(cell_size=2 * run.case.mesh.cell_size,
+                        wall_cell_size=2 * run.case.mesh.wall_cell_size)
+    eps_hat, eps_u_hat = run.forms.regularization       # the coarse walk ends where this did
+    data["solver"].update(accuracy=None, error_estimate=False)
+    data["solver"]["regularization"].update(shear_rate_eps=eps_hat, slip_eps=eps_u_hat)
+    quiet = Progress(on_iteration=progress.on_iteration)     # the safe points, no stage lines
+    coarse = _set_up(Case.model_validate(data), run.forms.mesh.comm, quiet, lambda text: None)
+    try:
+        outcome = _solve(coarse, None, {"used": False}, quiet, lambda text: None)
+    finally:
+        coarse.solver.close()
+    regularization = run.regularization.remaining() if run.regularization else None
+    info: dict[str, Any] = {"coarse_dofs": coarse.forms.dofs, "regularization": regularization,
+                            "cost_in_linear_solves": outcome.result.wall_time_s / one_solve}
+    if not outcome.accepted:
+        info["reason"] = f"the coarse solve failed: {outcome.result.message}"
+        return {"mass_flow_rate_error_estimate": None, "error_estimate": info}
+    coarse_rate = mass_flows(coarse.forms, coarse.scene)[1]
+    info.update(coarse_mass_flow_rate=coarse_rate, mesh=MESH_SAFETY * abs(rate - coarse_rate))
+    return {"mass_flow_rate_error_estimate": info["mesh"] + (regularization or 0.0),
+            "error_estimate": info}
 
 
 def _set_up(case: Case, comm: MPI.Comm, progress: Progress, say) -> _Run:

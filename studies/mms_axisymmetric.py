@@ -28,14 +28,15 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import dolfinx_solver  # noqa: E402,F401  (MPI before dolfinx)
 
-import mms  # noqa: E402
-import mms_axisymmetric as ma  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from mpi4py import MPI  # noqa: E402
 
 from solver import forms as gf  # noqa: E402
 from solver.case import SolverOptions  # noqa: E402
 from solver.snes import NewtonOptions  # noqa: E402
+
+import mms  # noqa: E402
+import mms_axisymmetric as ma  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 OPTIONS = dataclasses.replace(gf.FormOptions.from_solver(SolverOptions()), eps_hat=1e-3,

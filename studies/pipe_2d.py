@@ -36,13 +36,13 @@ from matplotlib.figure import Figure
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from test_pipe import CASE, cross_section_l2, pipe_case, reference_of  # noqa: E402
-
 from solver.case import Case  # noqa: E402
 from solver.output import read_profile  # noqa: E402
 from solver.pipe_reference import regularised_pipe  # noqa: E402
 from solver.regularization import Scales  # noqa: E402
 from solver.simulate import run_case  # noqa: E402
+
+from test_pipe import CASE, cross_section_l2, pipe_case, reference_of  # noqa: E402
 
 WIDTHS_D = (20.0, 50.0, 100.0)
 ANGLES = (22.0, 25.0, 28.0)

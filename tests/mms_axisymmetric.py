@@ -49,7 +49,6 @@ import time
 from dataclasses import dataclass
 
 import gmsh
-import mms
 import numpy as np
 import ufl
 from dolfinx import fem
@@ -60,6 +59,8 @@ from meshes.session import build_on_root
 from solver import forms as gf
 from solver.conditions import Axis, CoulombWall, Grains, Opening
 from solver.snes import SnesProblem
+
+import mms
 
 EDGES = ("outlet", "wall", "inlet", "axis")   # bottom, inclined wall, top, r = 0
 

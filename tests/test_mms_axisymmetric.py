@@ -21,14 +21,15 @@ import dolfinx_solver  # noqa: F401  (MPI before dolfinx)
 
 import dataclasses
 
-import mms
-import mms_axisymmetric as ma
 import pytest
 from mpi4py import MPI
 
 from solver import forms as gf
 from solver.case import SolverOptions
 from solver.snes import NewtonOptions
+
+import mms
+import mms_axisymmetric as ma
 
 COMM = MPI.COMM_WORLD
 SOLUTION = ma.ManufacturedRZ()

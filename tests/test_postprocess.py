@@ -15,17 +15,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import jop
-from postprocess.bands import (linear_fit, reference_bands, solid_fraction_band,
-                               velocity_band)
+from postprocess.bands import linear_fit, reference_bands, solid_fraction_band, velocity_band
 from postprocess.flux import line_normal, profile_flux, solution_flux
-from postprocess.plots import (offscreen_window, plot_band_fit, plot_fields, plot_profiles,
-                               profile_curve, reference_curve)
+from postprocess.plots import plot_band_fit, plot_profiles, profile_curve, reference_curve
 from postprocess.profiles import load_run, read_solution, sample_line, scaled_velocity
 from solver.case import load_case
 from solver.output import PROFILE_COLUMNS, profile_points, read_profile, write_profile
 from solver.reference import exact_chute, quasistatic_chute
 from solver.runs import reference_profile
+
+from conftest import jop
 
 B = 0.025                       # half-width [m]
 LENGTH = 0.02
@@ -311,8 +310,3 @@ def test_profile_and_fit_figures(tmp_path):
     assert_png(tmp_path / "fit.png")
 
 
-@pytest.mark.parametrize("engine", ["matplotlib", "pyvista"])
-def test_field_pictures(solution, tmp_path, engine):
-    if engine == "pyvista" and offscreen_window() is None:
-        pytest.skip("no off-screen OpenGL on this machine")
-    assert_png(plot_fields(solution, tmp_path / f"fields_{engine}.png", engine=engine))

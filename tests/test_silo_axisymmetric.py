@@ -29,7 +29,8 @@ def round_silo(orifice_diameter: float) -> Case:
     data["name"] = f"round_silo_D{orifice_diameter * 1e3:.0f}mm"
     data["geometry"].update(orifice_width=orifice_diameter, height=0.1)
     data["mesh"].update(cell_size=1.0e-2, wall_cell_size=1.25e-3)
-    data["output"] = {"vtk": False, "profiles": []}
+    data["solver"]["error_estimate"] = False
+    data["output"] = {"vtk": False, "pictures": False, "profiles": []}
     return Case.model_validate(data)
 
 

@@ -38,6 +38,7 @@ from solver.case import Case, load_case, physical_checks
 from solver.output import read_profile
 from solver.reference import ChuteReference, exact_chute, threshold_mass_flow_rate
 from solver.simulate import SolveFailed, run_case
+
 from test_case_files import ROOT, granflow
 
 D = 1.0e-3                 # grain diameter of the default case [m]
@@ -116,7 +117,7 @@ def stress_case(name: str, s: Stress) -> Case:
     data["flow"]["mass_flow_rate"] = s.flow * threshold
     data["solver"] = {"time_limit_s": TIME_LIMIT_S, **s.extra,
                       "regularization": {"shear_rate_eps": s.eps, "slip_eps": max(s.eps, 1e-5)}}
-    data["output"] = {"vtk": True, "profiles": [
+    data["output"] = {"vtk": True, "pictures": False, "profiles": [
         {"name": "mid", "start": [0.0 if s.symmetry else -b, LENGTH / 2],
          "end": [b, LENGTH / 2], "points": 401}]}
     return Case.model_validate(data)
