@@ -5,7 +5,8 @@ law W = C rho_b sqrt(g) (D - k d)^(5/2) (DESIGN.md §3).
 Three round orifices D = 10, 15, 20 d on the coarse mesh of tests/test_silo.py (1 cm
 bulk cells, 1.25 mm along wall, floor and orifice), fill height H = 0.1 m. The free
 exponent n of W = A (D - k d)^n (A, k, n fitted, exact through 3 points) is the test: a
-planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5.
+planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. Measured:
+W = 0.02657, 0.07842, 0.16936 kg/s, n = 2.69 (k = -0.11); with n = 5/2, C = 0.709, k = 0.87.
 """
 
 from __future__ import annotations
