@@ -35,9 +35,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import ufl
+
+if TYPE_CHECKING:
+    import dolfinx
 
 AXIS_TOLERANCE = 1e-9
 """Radius, in grain diameters, below which a point is on the axis (the hoop rate takes
@@ -70,9 +73,9 @@ class Coordinates:
     """The coordinate system of a mesh (module docstring); ``length`` is the grain
     diameter d (a UFL expression) that makes the axisymmetric weight r / d."""
 
-    mesh: Any
+    mesh: dolfinx.mesh.Mesh
     axisymmetric: bool
-    length: Any
+    length: Any               # UFL expression (the forms' fem.Constant d)
 
     @property
     def radius(self) -> Any:

@@ -204,7 +204,8 @@ def _conditions(kinds: dict[str, str], friction_angle_deg: float) -> dict:
     return bcs
 
 
-def _boundary_source(kinds, domain, forms, law, u_e, n, v, ds, weight):
+def _boundary_source(kinds: dict[str, str], domain: DomainMesh, forms: gf.GranularForms,
+                     law: dict, u_e, n, v, ds: ufl.Measure, weight):
     """int (sigma_e n) . v r/d ds on traction edges; on Coulomb edges the tangential
     traction the exact solution leaves over (tests/mms.py), r/d weighted."""
     c = forms.constants
@@ -268,7 +269,8 @@ def build(domain: DomainMesh, sol: ManufacturedRZ, kinds: dict[str, str],
                      [k for k, kind in kinds.items() if kind == "coulomb"])
 
 
-def _dirichlet(forms, domain, kinds, u_e) -> list[fem.DirichletBC]:
+def _dirichlet(forms: gf.GranularForms, domain: DomainMesh, kinds: dict[str, str], u_e
+               ) -> list[fem.DirichletBC]:
     """u = interpolant of u_exact on the Dirichlet and inflow edges."""
     V = forms.velocity.function_space
     u_bc = fem.Function(V)
