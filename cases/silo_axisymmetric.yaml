@@ -35,5 +35,5 @@ output:
 solver:
   regularization:
     outlet_floor: 1.5         # kappa of the free orifice's pressure floor (1.125 rho_p g d on
-                              # this mesh): the default 1 stalls the eps walk at 1e-3 here
-                              # (349 Newton iterations, line search failures; measured)
+                              # this mesh): the default 1 stalls the eps walk at 1.15e-3 here
+                              # (line search failures, exit 3; measured)

@@ -6,7 +6,7 @@ Three round orifices D = 10, 15, 20 d on the coarse mesh of tests/test_silo.py (
 bulk cells, 1.25 mm along wall, floor and orifice), fill height H = 0.1 m. The free
 exponent n of W = A (D - k d)^n (A, k, n fitted, exact through 3 points) is the test: a
 planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. Measured:
-W = 0.02657, 0.07842, 0.16936 kg/s, n = 2.69 (k = -0.11); with n = 5/2, C = 0.709, k = 0.87.
+W = 0.02655, 0.07847, 0.16943 kg/s, n = 2.68 (k = -0.05); with n = 5/2, C = 0.710, k = 0.88.
 """
 
 from __future__ import annotations
@@ -31,6 +31,11 @@ def round_silo(orifice_diameter: float) -> Case:
     data["geometry"].update(orifice_width=orifice_diameter, height=0.1)
     data["mesh"].update(cell_size=1.0e-2, wall_cell_size=1.25e-3)
     data["solver"]["error_estimate"] = False
+    # the whole eps walk: the rate is not monotone in eps (D = 10 d: 0.0302, 0.0256, 0.0248,
+    # 0.0259, 0.0265 kg/s at eps_hat = 1e-1 ... 1e-3), and at D = 15 d the accuracy stop
+    # (solver.accuracy) took the turning point for convergence: 0.0746 kg/s at eps_hat =
+    # 1e-2, 5 % below the 0.0785 of the whole walk (measured)
+    data["solver"]["accuracy"] = None
     data["output"] = {"vtk": False, "pictures": False, "profiles": []}
     return Case.model_validate(data)
 
