@@ -55,8 +55,8 @@ def from_msh(
     """Read a 2D gmsh mesh (planar in z) and name its boundaries.
 
     ``boundaries`` maps granflow names ("wall", "inlet", "outlet", "symmetry",
-    "floor", "orifice", "top") to the curve physical groups of the file to merge into
-    each, given by name (or by integer tag for unnamed groups). All surfaces of the
+    "floor", "orifice", "top", "axis") to the curve physical groups of the file to merge
+    into each, given by name (or by integer tag for unnamed groups). All surfaces of the
     file form the domain; physical groups not listed are ignored. Raises ValueError
     for an unknown or non-curve group (naming it and listing the file's groups) or a
     curve claimed by two granflow names; warns if some boundary facets stay untagged.

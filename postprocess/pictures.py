@@ -269,12 +269,13 @@ def redraw(run_dir: Path, out: Path | None = None) -> Path:
 
 
 def _solved_half(run_dir: Path) -> bool:
-    """Whether the run solved a half domain (its summary's geometry.symmetry)."""
+    """Whether the run solved a half domain (its summary's geometry.symmetry), or the
+    (r, z) half plane of a body of revolution (geometry.axisymmetric)."""
     try:
         geometry = json.loads((run_dir / "summary.json").read_text())["parameters"]["geometry"]
     except (OSError, ValueError, KeyError, TypeError):
         return False
-    return bool(geometry.get("symmetry", False))
+    return bool(geometry.get("symmetry", False) or geometry.get("axisymmetric", False))
 
 
 def draw_staged(solution: Path, mirror: bool, comm: Any) -> str:

@@ -104,9 +104,10 @@ def cmd_run(args: argparse.Namespace) -> Outcome:
             if err.summary.get("diagnosis"):
                 text += f"\n  {err.summary['diagnosis']['text']}"
             return Outcome(EXIT_FAILED, text)
+    rate = f"{summary['mass_flow_rate']:.6g} {summary['mass_flow_rate_unit']}"
     return Outcome(EXIT_OK, f"converged {summary['newton_iterations']} Newton iterations, "
                             f"{summary['dofs']} dofs, {summary['wall_time_s']:.1f} s, mass flow "
-                            f"rate {summary['mass_flow_rate']:.6g} kg/(m s) -> {out}")
+                            f"rate {rate} -> {out}")
 
 
 def cmd_sweep(args: argparse.Namespace) -> Outcome:

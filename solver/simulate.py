@@ -30,6 +30,7 @@ from solver.forms import FormOptions, GranularForms, build_problem
 from solver.guess import initial_guess
 from solver.newton import ContinuationSolver, EpsSchedule, SolveResult
 from solver.output import OutputFolder, profile_points, write_profile
+from solver.pipe_reference import SectionReference
 from solver.plan import Attempt, PlanOutcome, WarmStart, first, plan, run_plan
 from solver.progress import Progress
 from solver.quantities import (
@@ -40,7 +41,6 @@ from solver.quantities import (
     free_opening_pressures,
     mass_flows,
 )
-from solver.reference import ChuteReference
 from solver.resources import check_resources
 from solver.runs import chute_reference
 from solver.scenes import Scene, build_scene, cell_pressure_floor
@@ -66,7 +66,7 @@ class _Run:
     scene: Scene
     forms: GranularForms
     solver: ContinuationSolver
-    chute: ChuteReference | None
+    chute: SectionReference | None
     accurate_guess: bool            # the guess nearly solves the problem at the final eps
     guess_time_s: float
     events: list[IterationEvent] = field(default_factory=list)
@@ -148,7 +148,7 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     summary.update(_error_estimate(run, summary["mass_flow_rate"], one_solve, progress))
     _write_results(case, fields, folder, comm)
     if case.output.vtk and case.output.pictures:    # fields.png beside solution.pvd
-        say(draw_staged(folder.path("solution.pvd"), case.geometry.symmetry, comm))
+        say(draw_staged(folder.path("solution.pvd"), run.scene.half_domain, comm))
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")
     folder.publish(summary if comm.rank == 0 else {})
@@ -219,7 +219,7 @@ def build_forms(case: Case, scene: Scene) -> GranularForms:
     options = dataclasses.replace(FormOptions.from_solver(case.solver),
                                   cell_floor=cell_pressure_floor(case, scene))
     return build_problem(scene.domain, scene.grains, scene.boundary_conditions,
-                         scene.flow_rate, options=options)
+                         scene.flow_rate, options=options, axisymmetric=scene.axisymmetric)
 
 
 def _shortcut(run: _Run, warm_start: WarmStart | None, warm: dict[str, Any], say
