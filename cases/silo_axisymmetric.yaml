@@ -35,5 +35,5 @@ output:
 solver:
   regularization:
     cell_floor: 1.5           # kappa of the pressure floor per cell (kappa rho_b |g| h_K):
-                              # this mesh): the default 1 stalls the eps walk at 1.15e-3 here
+                              # the default 1 stalls the eps walk at eps_hat 1.15e-3 here
                               # (line search failures, exit 3; measured)

@@ -37,13 +37,15 @@ def _sizes(where: str, cell_size: float, wall_cell_size: float, **extra: float |
     _positive(where, cell_size=cell_size, wall_cell_size=wall_cell_size)
     if wall_cell_size > cell_size:
         raise ValueError(
-            f"{where}: wall_cell_size ({wall_cell_size:g} m) must not exceed cell_size ({cell_size:g} m)"
+            f"{where}: wall_cell_size ({wall_cell_size:g} m) must not exceed "
+            f"cell_size ({cell_size:g} m)"
         )
     for name, v in extra.items():
         if v is not None:
             _positive(where, **{name: v})
             if v > cell_size:
-                raise ValueError(f"{where}: {name} ({v:g} m) must not exceed cell_size ({cell_size:g} m)")
+                raise ValueError(
+                    f"{where}: {name} ({v:g} m) must not exceed cell_size ({cell_size:g} m)")
 
 
 def _flag(where: str, symmetry: bool) -> None:
@@ -65,7 +67,8 @@ def _finish(model: PolygonModel, groups: dict[str, list[int]], fields: list[int]
     return {n: BOUNDARY_IDS[n] for n in sorted(groups, key=BOUNDARY_IDS.__getitem__)}
 
 
-def _namer(tol: float, bottom: Callable[[float], str], height: float) -> Callable[[np.ndarray, np.ndarray], str]:
+def _namer(tol: float, bottom: Callable[[float], str], height: float
+           ) -> Callable[[np.ndarray, np.ndarray], str]:
     """Boundary name of a straight boundary line from its end points.
 
     Horizontal lines at y = 0 are named by ``bottom(x_mid)``, at y = height "top";
@@ -195,7 +198,8 @@ def _tiled_chute(width: float, length: float, h: float, n: int, cuts: list[float
 def _distances(where: str, values: Sequence[float], half_w: float) -> list[float]:
     """Validated aligned distances from the wall (0 <= d <= half_w), sorted."""
     if isinstance(values, (str, bytes)) or not isinstance(values, (Sequence, np.ndarray)):
-        raise ValueError(f"{where}: aligned_distances must be a list of distances in m, got {values!r}")
+        raise ValueError(
+            f"{where}: aligned_distances must be a list of distances in m, got {values!r}")
     out = []
     for v in values:
         number = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
@@ -237,7 +241,8 @@ def _structured_chute(xs: np.ndarray, length: float, rows: int, symmetry: bool) 
         slash = (from_wall % 2 == 0) == right_half
         corners = [bottom[i], bottom[i + 1], top[i + 1], top[i]]
         mesh.setTransfiniteSurface(s, "Right" if slash else "Left", corners)
-    groups = {"wall": [sides[-1]] if symmetry else [sides[0], sides[-1]], "inlet": inlet, "outlet": outlet}
+    walls = [sides[-1]] if symmetry else [sides[0], sides[-1]]
+    groups = {"wall": walls, "inlet": inlet, "outlet": outlet}
     if symmetry:
         groups["symmetry"] = [sides[0]]
     for name, lines in groups.items():
@@ -264,8 +269,9 @@ def silo(
     Boundaries: "floor" (y = 0, ``|x| >= orifice_width/2``), "orifice" (y = 0,
     ``|x| <= orifice_width/2``), "wall" (x = ±width/2), "top" (y = height) and, if
     ``symmetry``, "symmetry" (x = 0). Walls and floor get ``wall_cell_size``, and so
-    does everything within ``orifice_width/2`` of the orifice; the orifice edges (±orifice_width/2, 0) get ``edge_cell_size`` (default
-    ``wall_cell_size / 4``). ``msh_path``: also write the gmsh mesh there (rank 0).
+    does everything within ``orifice_width/2`` of the orifice; the orifice edges
+    (±orifice_width/2, 0) get ``edge_cell_size`` (default ``wall_cell_size / 4``).
+    ``msh_path``: also write the gmsh mesh there (rank 0).
     """
     where = "silo"
     _positive(where, width=width, height=height, orifice_width=orifice_width)
@@ -280,14 +286,18 @@ def silo(
 
     def build() -> dict[str, int]:
         model = PolygonModel(max(width, height))
-        model.add_polygon([(0.0, 0.0), (half_d, 0.0), (half_w, 0.0), (half_w, height), (0.0, height)], _maps(symmetry))
+        outline = [(0.0, 0.0), (half_d, 0.0), (half_w, 0.0), (half_w, height), (0.0, height)]
+        model.add_polygon(outline, _maps(symmetry))
         model.synchronize()
         tol = model.tol
-        groups = model.classify(_namer(tol, lambda x: "orifice" if abs(x) < half_d else "floor", height))
+        def bottom(x: float) -> str:
+            return "orifice" if abs(x) < half_d else "floor"
+        groups = model.classify(_namer(tol, bottom, height))
         solid = groups["wall"] + groups["floor"]
         edges = [model.point(half_d, 0.0)] + ([] if symmetry else [model.point(-half_d, 0.0)])
         fields = [
-            sizing.ramp(wall_cell_size, cell_size, curves=solid, longest_curve=_longest(model, solid)),
+            sizing.ramp(wall_cell_size, cell_size, curves=solid,
+                        longest_curve=_longest(model, solid)),
             sizing.ramp(wall_cell_size, cell_size, curves=groups["orifice"], plateau=half_d,
                         longest_curve=_longest(model, groups["orifice"])),
             sizing.ramp(edge, cell_size, points=edges),

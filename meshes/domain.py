@@ -75,7 +75,8 @@ class DomainMesh:
         f = f[f < self.mesh.topology.index_map(fdim).size_local]
         x = self.mesh.geometry.x
         nodes = dolfinx.mesh.entities_to_geometry(self.mesh, fdim, f)
-        local = float(np.linalg.norm(x[nodes[:, 1]] - x[nodes[:, 0]], axis=1).sum()) if len(f) else 0.0
+        lengths = np.linalg.norm(x[nodes[:, 1]] - x[nodes[:, 0]], axis=1)
+        local = float(lengths.sum()) if len(f) else 0.0
         return self.comm.allreduce(local, op=MPI.SUM)
 
     def area(self) -> float:
@@ -91,7 +92,8 @@ class DomainMesh:
         total = 0.0
         for c in tris:
             a, b, d = x[c[:, 0]], x[c[:, 1]], x[c[:, 2]]
-            cross = (b[:, 0] - a[:, 0]) * (d[:, 1] - a[:, 1]) - (d[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+            cross = ((b[:, 0] - a[:, 0]) * (d[:, 1] - a[:, 1])
+                     - (d[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
             total += float(0.5 * np.abs(cross).sum())
         return self.comm.allreduce(total, op=MPI.SUM)
 
@@ -100,7 +102,8 @@ class DomainMesh:
         fdim = self.mesh.topology.dim - 1
         self.mesh.topology.create_connectivity(fdim, fdim + 1)
         exterior = dolfinx.mesh.exterior_facet_indices(self.mesh.topology)
-        tagged = self.facet_tags.indices[np.isin(self.facet_tags.values, list(self.boundaries.values()))]
+        named = np.isin(self.facet_tags.values, list(self.boundaries.values()))
+        tagged = self.facet_tags.indices[named]
         return np.setdiff1d(exterior, tagged)
 
     def num_cells(self) -> int:

@@ -100,7 +100,8 @@ class PolygonModel:
         if ra != rb:
             self._parent[ra] = (rb, np.linalg.inv(ma) @ m @ mb)
 
-    def add_polygon(self, vertices: Sequence[tuple[float, float]], maps: Sequence[Affine]) -> list[int]:
+    def add_polygon(self, vertices: Sequence[tuple[float, float]],
+                    maps: Sequence[Affine]) -> list[int]:
         """Add a counter-clockwise polygon and its images under ``maps`` (identity first).
 
         Returns the surface tags, one per map.

@@ -67,7 +67,8 @@ class _CellCount:
         return np.where(t > self.n1, r1 + (t - self.n1) * self.cell, out)
 
 
-def _aligned_knots(u: np.ndarray, n: int, window: int) -> tuple[list[float], list[float], list[int], int]:
+def _aligned_knots(u: np.ndarray, n: int, window: int
+                   ) -> tuple[list[float], list[float], list[int], int]:
     """Knots (u, v) of the monotone piecewise linear remap ``v(u)`` whose integer values
     are the node indices, sending each ``u[i]`` (sorted, in (0, n)) to an integer.
 

@@ -26,17 +26,22 @@ class MshBoundaryError(ValueError):
     case_key = "geometry.boundaries"
 
 
-def _normalize(boundaries: Mapping[str, Sequence[str | int] | str | int]) -> dict[str, list[str | int]]:
+def _normalize(boundaries: Mapping[str, Sequence[str | int] | str | int]
+               ) -> dict[str, list[str | int]]:
     if not isinstance(boundaries, Mapping) or not boundaries:
-        raise ValueError("from_msh: boundaries must map granflow boundary names to lists of physical-group names")
+        raise ValueError("from_msh: boundaries must map granflow boundary names to lists of "
+                         "physical-group names")
     out: dict[str, list[str | int]] = {}
     for name, groups in boundaries.items():
         if name not in BOUNDARY_IDS:
-            raise ValueError(f"from_msh: unknown granflow boundary name {name!r}; use one of {list(BOUNDARY_IDS)}")
+            raise ValueError(f"from_msh: unknown granflow boundary name {name!r}; "
+                             f"use one of {list(BOUNDARY_IDS)}")
         groups = [groups] if isinstance(groups, (str, int)) else list(groups)
-        if not groups or not all(isinstance(g, (str, int)) and not isinstance(g, bool) for g in groups):
+        named = all(isinstance(g, (str, int)) and not isinstance(g, bool) for g in groups)
+        if not groups or not named:
             raise ValueError(
-                f"from_msh: boundary {name!r} needs a non-empty list of physical-group names, got {groups!r}"
+                f"from_msh: boundary {name!r} needs a non-empty list of physical-group names, "
+                f"got {groups!r}"
             )
         out[name] = groups
     return out
@@ -44,7 +49,8 @@ def _normalize(boundaries: Mapping[str, Sequence[str | int] | str | int]) -> dic
 
 def _describe(groups: list[tuple[int, int, str]]) -> str:
     kinds = {0: "point", 1: "curve", 2: "surface", 3: "volume"}
-    return ", ".join(f"{n!r} ({kinds[d]} group {t})" if n else f"{t} (unnamed {kinds[d]} group)" for d, t, n in groups)
+    return ", ".join(f"{n!r} ({kinds[d]} group {t})" if n else f"{t} (unnamed {kinds[d]} group)"
+                     for d, t, n in groups)
 
 
 def from_msh(
@@ -67,7 +73,8 @@ def from_msh(
     def build() -> dict[str, int]:
         _merge(path)
         _check_planar(path)
-        found = [(d, t, gmsh.model.getPhysicalName(d, t)) for d, t in gmsh.model.getPhysicalGroups()]
+        found = [(d, t, gmsh.model.getPhysicalName(d, t))
+                 for d, t in gmsh.model.getPhysicalGroups()]
         curves = _curves_of(path, mapping, found)
         if not any(len(tags) for tags in gmsh.model.mesh.getElements(2)[1]):
             raise MshFileError(
@@ -164,7 +171,8 @@ def _warn_untagged(domain: DomainMesh, path: Path) -> None:
     n = domain.comm.allreduce(len(f), op=MPI.SUM)
     if n and domain.comm.rank == 0:
         warnings.warn(
-            f"from_msh: {n} boundary facets of {path} belong to none of {sorted(domain.boundaries)}; "
+            f"from_msh: {n} boundary facets of {path} belong to none of "
+            f"{sorted(domain.boundaries)}; "
             "they get no boundary condition",
             stacklevel=3,
         )

@@ -36,8 +36,8 @@ def gmsh_model(name: str = "granflow") -> Iterator[None]:
     """A fresh current gmsh model with granflow's options; leaves gmsh as found.
 
     If gmsh was not initialized it is initialized (without config files, without
-    touching SIGINT, and keeping Python's SIGTERM handler) and finalized on exit. Otherwise the caller's current model and
-    the options in ``MESH_OPTIONS`` are restored.
+    touching SIGINT, and keeping Python's SIGTERM handler) and finalized on exit.
+    Otherwise the caller's current model and the options in ``MESH_OPTIONS`` are restored.
     """
     was_initialized = gmsh.isInitialized()
     if not was_initialized:

@@ -69,7 +69,8 @@ class RheologyModel(_Strict):
             if getattr(self, name) is not None and getattr(self, name + "_deg") is not None:
                 raise ValueError(f"{name}: give either {name} or {name}_deg, not both")
         if self.phi_min >= self.phi_max:
-            raise ValueError(f"phi_min: must be smaller than phi_max ({self.phi_max}), got {self.phi_min}")
+            raise ValueError(
+                f"phi_min: must be smaller than phi_max ({self.phi_max}), got {self.phi_min}")
         if self.coefficient("mu_2") <= self.coefficient("mu_s"):
             raise ValueError(f"mu_2: must exceed mu_s ({self.coefficient('mu_s'):.6g}), got "
                              f"{self.coefficient('mu_2'):.6g}")
@@ -83,7 +84,8 @@ class RheologyModel(_Strict):
             for key, source in custom.items():
                 if source is not None:
                     try:
-                        compile_expression(source, ("I",) if key == "F_inverse" else ("phi", "phit"))
+                        names = ("I",) if key == "F_inverse" else ("phi", "phit")
+                        compile_expression(source, names)
                     except RheologyError as err:
                         raise ValueError(f"{key}: {err}") from None
         return self
@@ -137,7 +139,8 @@ class ChuteGeometry(_BuiltInGeometry):
     fully_developed: bool = _field(True, "both ends carry one common unknown normal traction fixed "
                                    "by flow.mass_flow_rate (solution invariant along the chute); "
                                    "false: loaded top (top.surcharge), flow-rate-controlled outlet")
-    symmetry: bool = _field(True, "solve the half domain 0 <= x <= W/2 with a symmetry line at x = 0")
+    symmetry: bool = _field(
+        True, "solve the half domain 0 <= x <= W/2 with a symmetry line at x = 0")
     axisymmetric: bool = _field(False, "a vertical pipe of diameter W" + _AXISYMMETRIC)
 
 
@@ -178,8 +181,9 @@ class HopperGeometry(_BuiltInGeometry):
                              f"got {self.outlet_width}")
         rise = 0.5 * (self.width - self.outlet_width) / math.tan(math.radians(self.half_angle_deg))
         if rise >= self.height:
-            raise ValueError(f"half_angle_deg: the converging walls rise {rise:.4g} m, more than height "
-                             f"({self.height}); lower half_angle_deg or raise height")
+            raise ValueError(f"half_angle_deg: the converging walls rise {rise:.4g} m, "
+                             f"more than height ({self.height}); lower half_angle_deg "
+                             "or raise height")
         return self
 
 
@@ -221,7 +225,8 @@ class Wall(_Strict):
     @model_validator(mode="after")
     def _one_kind(self) -> Wall:
         if self.no_slip == (self.friction_angle_deg is not None):
-            raise ValueError("friction_angle_deg: give exactly one of friction_angle_deg or no_slip: true")
+            raise ValueError(
+                "friction_angle_deg: give exactly one of friction_angle_deg or no_slip: true")
         return self
 
     @property
@@ -381,7 +386,8 @@ class SolverOptions(_Strict):
         "optimal Taylor-Hood rates; > 0 is consistent to O(h^2) only)", ge=0)
     equal_order_stabilization: Positive = _field(
         0.1, "p1p1 only: alpha of the Brezzi-Pitkaranta term alpha rho h^2/eta grad p . grad q")
-    quadrature_degree: int = _field(6, "quadrature degree of every cell and facet integral", ge=2, le=20)
+    quadrature_degree: int = _field(6, "quadrature degree of every cell and facet integral",
+                                    ge=2, le=20)
     regularization: Regularization = _field(Regularization(), "regularization of the rheology")
     continuation: Continuation = _field(Continuation(), "continuation in the regularization")
     load_continuation: LoadContinuation = _field(LoadContinuation(), "continuation in a load")
@@ -584,7 +590,8 @@ def validate_case(data: dict[str, Any], where: str, folder: Path = Path(".")) ->
     except ValidationError as err:
         raise CaseError(_problems(err, where)) from None
     if isinstance(case.geometry, MshGeometry):
-        msh = case.geometry.file if case.geometry.file.is_absolute() else folder / case.geometry.file
+        file = case.geometry.file
+        msh = file if file.is_absolute() else folder / file
         if not msh.is_file():
             raise CaseError([f"{where}: geometry.file: file not found: {msh}"])
         if case.geometry.axisymmetric:

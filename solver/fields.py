@@ -13,7 +13,8 @@ from dolfinx import fem, geometry, io
 from mpi4py import MPI
 
 
-def interpolate(expression: ufl.core.expr.Expr, space: fem.FunctionSpace, name: str) -> fem.Function:
+def interpolate(expression: ufl.core.expr.Expr, space: fem.FunctionSpace,
+                name: str) -> fem.Function:
     """A named Function holding a UFL expression interpolated at the space's nodes."""
     function = fem.Function(space, name=name)
     function.interpolate(fem.Expression(expression, space.element.interpolation_points))

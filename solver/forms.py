@@ -277,7 +277,7 @@ class _Terms:
     def n(self) -> ufl.FacetNormal:
         return ufl.FacetNormal(self.mesh)
 
-    direction: Any = None       # S of the deviatoric stress p_+ G S (None: 2 D(u) / |gamma_dot|_eps)
+    direction: Any = None   # S of the deviatoric stress p_+ G S (None: 2 D(u) / |gamma_dot|_eps)
 
     def sigma(self) -> Any:
         """sigma = -p I + 2 eta D(u), eq. (mod3) with the viscosity (eta2), D(u) of the

@@ -383,9 +383,9 @@ class RegularisedChute:
 
     ``solver.forms`` replaces |gamma_dot| by |gamma_dot|_eps = sqrt(u'^2 + eps^2), p by
     its smooth floor p_+, caps the inertial number (I_max) and regularises the slip
-    direction with eps_u (``solver.regularization``). In the fully developed chute (u' = du/dy, y from the
-    centreline) the momentum balance (chute2) still gives the shear stress from the
-    weight above, tau(y) = rho_p g int_0^y phi, and (eta2), (EoS) with these
+    direction with eps_u (``solver.regularization``). In the fully developed chute
+    (u' = du/dy, y from the centreline) the momentum balance (chute2) still gives the
+    shear stress from the weight above, tau(y) = rho_p g int_0^y phi, and (eta2), (EoS) with these
     regularisations make it, pointwise,
 
         tau = p_+ G(phi) |u'| / sqrt(u'^2 + eps^2),   phi = F^-1(cap(I)),

@@ -167,9 +167,9 @@ def _error_estimate(run: _Run, rate: float, one_solve: float, progress: Progress
     """summary.json ``mass_flow_rate_error_estimate`` of a computed discharge rate: Roache's
     grid convergence index of the mesh pair h, 2h (both cell sizes x 2, walked to the same
     final eps), MESH_SAFETY |Q_h - Q_2h| / (2^p - 1) with the order p = 1 that the outlet's
-    floor ~ h allows, plus the regularisation's remaining change (``RegularizationError``). Empty where the rate is
-    imposed or ``solver.error_estimate`` is off; None with the reason if the coarse solve
-    fails."""
+    floor ~ h allows, plus the regularisation's remaining change (``RegularizationError``).
+    Empty where the rate is imposed or ``solver.error_estimate`` is off; None with the
+    reason if the coarse solve fails."""
     if not run.rate_is_a_result or not run.case.solver.error_estimate:
         return {}
     if progress.on_message:

@@ -15,7 +15,12 @@ one at a time. Groups:
   finest, walked to eps_hat = 1e-6 (no early stop);
 - ``height``: the flat silo at H = W ... 3 W;
 - ``sandglass``: cases/sandglass.yaml at Basilisk's six orifices on the case mesh and on
-  meshes sqrt(2) and 2 times finer.
+  meshes sqrt(2) and 2 times finer;
+- ``round``: cases/silo_axisymmetric.yaml (issue 14): outlets D = 6 ... 30 d on the case
+  mesh (Beverloo's 3D law), D = 20 d on meshes sqrt(2) and 2 times finer, fill heights
+  H = 1 ... 3 silo diameters, and the planar cases/silo_flat.yaml on the same mesh (cost);
+- ``cone``: cases/hopper_conical.yaml at half-angles 15 ... 75 deg, walked to eps_hat =
+  1e-6 like the planar ``hopper`` group.
 
 Every run keeps the case's defaults but for the keys named here; no error estimate (it is
 a second solve) and no VTK or picture. The summaries go to ``<docs>/matrix.csv`` (default
@@ -77,12 +82,30 @@ def sandglass() -> list[tuple[str, str, dict]]:
             runs.append((f"sandglass_W{w:g}_{mesh}", "cases/sandglass.yaml",
                          {**QUIET, "geometry.orifice_width": round(2 * w, 10),
                           "mesh.cell_size": 0.1 / factor, "mesh.wall_cell_size": 0.025 / factor,
-                          "solver.time_limit_s": 1800.0}))
+                          "solver.time_limit_s": 300.0}))
     return runs
 
 
+def round_silo() -> list[tuple[str, str, dict]]:
+    case = "cases/silo_axisymmetric.yaml"
+    runs = [(f"round_D{n}d", case, {**QUIET, "geometry.orifice_width": n * D})
+            for n in (6, 8, 10, 12, 15, 20, 25, 30)]
+    runs += [(f"round_D20d_mesh{factor:.3g}", case,
+              {**QUIET, "mesh.cell_size": 5.0e-3 / factor, "mesh.wall_cell_size": 1.25e-3 / factor})
+             for factor in (2**0.5, 2.0)]
+    runs += [(f"round_H{k:g}W", case, {**QUIET, "geometry.height": k * 0.1})
+             for k in (1.0, 1.5, 3.0)]
+    return runs + [("round_planar_D20d", "cases/silo_flat.yaml", QUIET)]
+
+
+def cone() -> list[tuple[str, str, dict]]:
+    return [(f"cone_{angle:g}deg", "cases/hopper_conical.yaml",
+             {**QUIET, "geometry.half_angle_deg": angle, "solver.accuracy": None})
+            for angle in (15.0, 22.5, 30.0, 45.0, 60.0, 75.0)]
+
+
 GROUPS = {"robustness": robustness, "beverloo": beverloo, "hopper": hopper, "height": height,
-          "sandglass": sandglass}
+          "sandglass": sandglass, "round": round_silo, "cone": cone}
 KEYS = ("status", "reason", "attempts", "newton_iterations", "cost_in_linear_solves", "dofs",
         "wall_time_s", "mass_flow_rate", "outflow_solid_fraction", "outlet_integral")
 
