@@ -34,6 +34,6 @@ output:
     - {name: mid, start: [0.0, 0.1], end: [0.05, 0.1], points: 201}
 solver:
   regularization:
-    cell_floor: 1.5           # kappa of the pressure floor per cell (kappa rho_b |g| h_K):
-                              # the default 1 stalls the eps walk at eps_hat 1.15e-3 here
+    outlet_floor: 1.5         # kappa of the free orifice's pressure floor (1.125 rho_p g d on
+                              # this mesh): the default 1 stalls the eps walk at 1.15e-3 here
                               # (line search failures, exit 3; measured)

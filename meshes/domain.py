@@ -79,6 +79,13 @@ class DomainMesh:
         local = float(lengths.sum()) if len(f) else 0.0
         return self.comm.allreduce(local, op=MPI.SUM)
 
+    def num_facets(self, name: str) -> int:
+        """Global number of facets of boundary ``name``."""
+        fdim = self.mesh.topology.dim - 1
+        f = self.facets(name)
+        return self.comm.allreduce(int(np.sum(f < self.mesh.topology.index_map(fdim).size_local)),
+                                   op=MPI.SUM)
+
     def area(self) -> float:
         """Area of the domain, summed over ranks (straight-sided cells; no JIT)."""
         tdim = self.mesh.topology.dim

@@ -282,11 +282,11 @@ class Regularization(_Strict):
                                 "eps_u^2), in units of sqrt(g d)")
     pressure_floor: Positive = _field(1.0e-2, "p_floor of the smooth floor p_+ = (p + sqrt(p^2 + "
                                       "p_floor^2))/2 used where sqrt(p) and p G appear, in units "
-                                      "of rho_p g d (plus `cell_floor` in silos and hoppers)")
-    cell_floor: Positive = _field(
-        1.0, "silos and hoppers (free outlets, tops without surcharge): the pressure floor "
-        "grows by this times rho_b g h, h the cell's size: the pressure over about one cell, "
-        "over which the floor spreads the grains' dilation where p -> 0; it vanishes with h "
+                                      "of rho_p g d (raised at free outlets: `outlet_floor`)")
+    outlet_floor: Positive = _field(
+        1.0, "at a free outlet (silo orifice, hopper outlet) the pressure floor is at least this "
+        "times rho_b g h, h the outlet's cell size: the pressure over about one cell, over "
+        "which the floor spreads the dilation at p -> 0; it vanishes with h "
         "(docs/decisions/orifice.md)")
     inertial_number_cap: Positive = _field(
         1.5, "I_max of the smooth cap I / (1 + (I/I_max)^8)^(1/8) on the inertial number fed to "

@@ -117,7 +117,6 @@ class FormOptions:
     eps_hat: float                 # regularisation the forms start at (the walk changes it)
     eps_u_hat: float
     pressure_floor_hat: float
-    cell_floor: float              # kappa of the floor kappa rho_b |g| h_K (0: none)
     pressure_stabilization: float
     inertial_number_cap: float
     linearization: str             # "primal" | "primal_dual" (``DualStress``)
@@ -130,7 +129,7 @@ class FormOptions:
                    quadrature_degree=s.quadrature_degree, nitsche_penalty=s.nitsche_penalty,
                    friction_threshold=s.friction_threshold, inertia=s.inertia,
                    eps_hat=s.continuation.start, eps_u_hat=s.continuation.start,
-                   pressure_floor_hat=r.pressure_floor, cell_floor=0.0,
+                   pressure_floor_hat=r.pressure_floor,
                    pressure_stabilization=s.pressure_stabilization,
                    inertial_number_cap=r.inertial_number_cap,
                    linearization=s.newton.linearization)
@@ -321,7 +320,6 @@ def _constants(mesh: dolfinx.mesh.Mesh, grains: Grains, options: FormOptions
     values.update(grain_diameter=grains.grain_diameter, grain_density=grains.grain_density,
                   gravity=grains.gravity, eps_hat=options.eps_hat,
                   eps_u_hat=options.eps_u_hat, pressure_floor_hat=options.pressure_floor_hat,
-                  cell_floor=options.cell_floor,
                   nitsche_penalty=options.nitsche_penalty,
                   inertia=1.0 if options.inertia else 0.0,
                   pressure_stabilization=options.pressure_stabilization,
@@ -330,20 +328,13 @@ def _constants(mesh: dolfinx.mesh.Mesh, grains: Grains, options: FormOptions
     return {name: _constant(mesh, value) for name, value in values.items()}
 
 
-def _law(mesh: dolfinx.mesh.Mesh, c: dict[str, fem.Constant], grains: Grains
-         ) -> RegularisedLaw:
-    """The regularised law on the UFL constants of ``c``. Its pressure floor is
-    p_floor_hat rho_p |g| d + kappa rho_b |g| h_K (h_K the cell's diameter, rho_b = rho_p
-    phi_max): the second part, in scenes with free openings (``solver.scenes``), spreads
-    the dilation at p -> 0 over about kappa cells wherever p vanishes and vanishes with h."""
-    scales = _scales(c)
-    cells = c["cell_floor"] * c["grain_density"] * c["phi_max"] * scales.gravity \
-        * ufl.CellDiameter(mesh)
-    return RegularisedLaw(
-        grains.rheology, c["grain_diameter"], c["grain_density"],
-        c["eps_hat"] * scales.shear_rate, c["eps_u_hat"] * scales.velocity,
-        c["pressure_floor_hat"] * scales.stress + cells, c["inertial_number_cap"], "ufl",
-        {name: c[name] for name in PARAMETER_NAMES})
+def _law(c: dict[str, fem.Constant], grains: Grains) -> RegularisedLaw:
+    """The regularised law on the UFL constants of ``c``."""
+    return RegularisedLaw.from_dimensionless(
+        grains.rheology, _scales(c), eps_hat=c["eps_hat"], eps_u_hat=c["eps_u_hat"],
+        pressure_floor_hat=c["pressure_floor_hat"],
+        inertial_number_cap=c["inertial_number_cap"],
+        constants={name: c[name] for name in PARAMETER_NAMES})
 
 
 def _spaces(mesh: dolfinx.mesh.Mesh, element: str, with_multiplier: bool
@@ -609,7 +600,7 @@ def build_problem(domain: DomainMesh, grains: Grains,
     c = _constants(mesh, grains, options)
     coordinates = Coordinates(mesh, axisymmetric, c["grain_diameter"])
     t = _Terms(mesh, domain.facet_tags, spaces, unknowns, ufl.TestFunctions(W),
-               ufl.TrialFunctions(W), c, _law(mesh, c, grains), options, coordinates)
+               ufl.TrialFunctions(W), c, _law(c, grains), options, coordinates)
     bounds = _boundary_terms(t, domain, conditions)
     scales = _scales(c)
     momentum_scale, mass_scale = 1 / scales.momentum_residual, 1 / scales.mass_residual

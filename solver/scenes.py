@@ -160,16 +160,20 @@ def build_scene(case: Case, comm: MPI.Comm, reference: SectionReference | None =
                  g.axisymmetric)
 
 
-def cell_pressure_floor(case: Case, scene: Scene) -> float:
-    """kappa of the pressure floor kappa rho_b |g| h_K added in scenes with free openings
-    (a free outlet, or a top without surcharge), where p vanishes: the pressure over about
-    kappa cells, over which the floor spreads the grains' dilation at p -> 0; it vanishes
-    with h (``solver.forms._law``). 0 elsewhere (chutes: the case's floor alone)."""
-    free_top = any(isinstance(bc, Opening) and bc.normal_stress == 0
-                   for name, bc in scene.boundary_conditions.items() if name in scene.inflow)
-    if not (scene.free_outlets or free_top and scene.flow_rate is None):
-        return 0.0
-    return case.solver.regularization.cell_floor
+def outlet_pressure_floor(case: Case, scene: Scene) -> float:
+    """The pressure floor [rho_p |g| d] of a scene with free outlets: at least
+    ``solver.regularization.outlet_floor`` times rho_b |g| h, h the outlets' mean cell size
+    along them, rho_b = rho_p phi_max: the pressure over about one cell above the outlet,
+    over which the floor spreads the dilation at p -> 0 (``solver.regularization``); it
+    vanishes with h. The case's ``pressure_floor`` where there is no free outlet."""
+    floor = case.solver.regularization.pressure_floor
+    if not scene.free_outlets:
+        return floor
+    domain = scene.domain
+    h = max(domain.length(n) / domain.num_facets(n) for n in scene.free_outlets)
+    m = case.material
+    outlet = case.solver.regularization.outlet_floor * m.rheology.phi_max * h / m.grain_diameter
+    return max(floor, outlet)
 
 
 def janssen_pressure(depth: np.ndarray, saturated: float, surcharge: float,

@@ -131,15 +131,15 @@ def test_free_outlet_carries_no_pressure(matrix):
         assert np.all(profile["u_y"][:-1] < 0)
 
 
-def test_cell_floor_is_within_the_mesh_error(runs, tmp_path):
-    """The floor at the outlet (solver.regularization.cell_floor, kappa rho_b g h) is a
+def test_outlet_floor_is_within_the_mesh_error(runs, tmp_path):
+    """The floor at the outlet (solver.regularization.outlet_floor, kappa rho_b g h) is a
     discretisation choice that vanishes with h: halving it moves the rate less than the
     mesh part of the error estimate, which the coarse mesh's double floor is part of
     (D = 20 d; on the case mesh -0.45 % for kappa 1 -> 0.5, -0.32 % for 0.5 -> 0.25,
     docs/decisions/orifice.md)."""
     case, summary, _ = runs[0.020]
     regularization = case.solver.regularization.model_dump(mode="json")
-    regularization["cell_floor"] /= 2
+    regularization["outlet_floor"] /= 2
     halved = silo_case(0.020, solver={"regularization": regularization, "error_estimate": True})
     result = run_case(halved, tmp_path / "halved")
     change = abs(result["mass_flow_rate"] - summary["mass_flow_rate"])
