@@ -225,11 +225,14 @@ class RegularizationError:
     """The discharge rate's dependence on eps along a walk, and when it is small enough.
 
     The rate of a regularised solution approaches its eps = 0 limit like Q(eps) = Q_0 +
-    C eps^a (a ~ 0.8 for the silos of docs/silo/regularization). From the last three
-    stages the exponent a = ln((Q_1 - Q_2) / (Q_2 - Q_3)) / ln(eps_1 / eps_2) (clipped to
-    [0.25, 2]) gives the remaining change |Q_3 - Q_0| ~ |Q_2 - Q_3| / ((eps_2/eps_3)^a - 1);
-    with two stages the last change itself stands for it. ``add`` says when that is below
-    ``accuracy`` times the rate."""
+    C eps^a (docs/decisions/regularization-stop.md). From the last three
+    stages the exponent a = ln((Q_1 - Q_2) / (Q_2 - Q_3)) / ln(eps_1 / eps_2), clipped to
+    [0.25, 1], gives the remaining change |Q_3 - Q_0| ~ |Q_2 - Q_3| / ((eps_2/eps_3)^a - 1).
+    The estimate is never below the last change itself: the stages right after the orifice
+    opens are not yet in the asymptotic range, and a rate that seems to converge faster than
+    eps^1 there, or that has just turned (the sign of the change flipped: an extremum in
+    eps), is still moving by about its last changes.
+    ``add`` says when the estimate is below ``accuracy`` times the rate."""
 
     accuracy: float
     history: list[tuple[float, float]] = field(default_factory=list)   # (eps_hat, rate)
@@ -248,10 +251,12 @@ class RegularizationError:
         if len(self.history) < 3 or e2 <= e3:
             return change
         e1, q1 = self.history[-3]
-        if (q1 - q2) * (q2 - q3) <= 0 or e1 <= e2:
+        if e1 <= e2:
             return change
-        a = min(2.0, max(0.25, math.log(abs(q1 - q2) / max(change, 1e-300)) / math.log(e1 / e2)))
-        return change / ((e2 / e3) ** a - 1)
+        if (q1 - q2) * (q2 - q3) <= 0:           # an extremum in eps: not yet converged
+            return max(change, abs(q1 - q2))
+        a = min(1.0, max(0.25, math.log(abs(q1 - q2) / max(change, 1e-300)) / math.log(e1 / e2)))
+        return max(change, change / ((e2 / e3) ** a - 1))
 
     def summary(self) -> dict[str, Any]:
         """summary.json ``regularization``: the walk's rates and where it stopped."""

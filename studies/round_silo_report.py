@@ -1,0 +1,166 @@
+"""Issue 14's round silo and cone: tables and figures from studies/silo_matrix.py's CSVs.
+
+    PYTHONPATH=. .venv/bin/python studies/round_silo_report.py
+
+Reads docs/silo/matrix/matrix_round.csv, matrix_cone.csv and (the planar hopper, for
+comparison) matrix_hopper.csv; writes docs/axisymmetric/round_silo.md (every number in it
+is read from those CSVs), round_silo_beverloo.png and cone.png. Discharge rates of the
+round scenes are kg/s for the whole circle (summary.json ``mass_flow_rate``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from studies.silo_fits import beverloo_fit, shifted_power_law_fit
+
+ROOT = Path(__file__).resolve().parents[1]
+D_GRAIN, RHO_B, G = 1.0e-3, 2500.0 * 0.6, 9.81      # cases/silo_axisymmetric.yaml
+
+
+def read(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open() as stream:
+        rows = list(csv.DictReader(stream))
+    for r in rows:
+        r["overrides"] = json.loads(r["overrides"] or "{}")
+        for key in ("mass_flow_rate", "cost_in_linear_solves", "wall_time_s", "load_mean"):
+            r[key] = float(r[key]) if r[key] else None
+    return rows
+
+
+def table(header: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + [
+        "| " + " | ".join(row) + " |" for row in rows]
+
+
+def run_row(r: dict, what: str) -> list[str]:
+    ok = r["status"] == "converged"
+    return [what, r["status"] if ok else f"**{r['status']}**: {r['reason']}", r["attempts"],
+            r["newton_iterations"], f"{r['cost_in_linear_solves']:.0f}" if ok else "-",
+            r["dofs"], f"{r['wall_time_s']:.1f}", f"{r['mass_flow_rate']:.5g}" if ok else "-",
+            f"{r['load_mean']:.1f}"]
+
+
+HEADER = ["run", "status", "attempts", "Newton its", "cost [solves]", "dofs", "wall [s]",
+          "rate", "load"]
+
+
+def beverloo(rows: list[dict], figure: Path) -> list[str]:
+    series = [r for r in rows if r["label"].startswith("round_D") and r["label"].endswith("d")]
+    lines = table(HEADER, [run_row(r, f"D = {r['label'][7:-1]} d") for r in series])
+    conv = [r for r in series if r["status"] == "converged"]
+    if len(conv) < 4:
+        return lines + ["", f"{len(conv)} outlets converged: too few to fit."]
+    D = np.array([r["overrides"]["geometry.orifice_width"] for r in conv])
+    W = np.array([r["mass_flow_rate"] for r in conv])
+    free = shifted_power_law_fit(D, W, D_GRAIN)
+    fixed = beverloo_fit(D, W, RHO_B, G, D_GRAIN, exponent=2.5)
+    lines += ["", f"Fits over the {len(conv)} converged outlets (`studies.silo_fits`): "
+              f"Beverloo's 3D law W = C rho_b sqrt(g) (D - k d)^(5/2): **C = {fixed.C:.3f}, "
+              f"k = {fixed.k:.2f}** (rms {fixed.rms:.2%}); free exponent **n = {free.n:.3f}** "
+              f"(k = {free.k:.2f}, rms {free.rms:.2%})."]
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
+    ax.loglog(D / D_GRAIN, W, "o", label="granflow, round silo (r, z)")
+    s = np.linspace(D.min(), D.max(), 100)
+    ax.loglog(s / D_GRAIN, fixed.C * RHO_B * np.sqrt(G) * (s - fixed.k * D_GRAIN) ** 2.5, "-",
+              label=f"Beverloo 3D: C = {fixed.C:.3f}, k = {fixed.k:.2f}")
+    ax.set_xlabel("outlet diameter D / d")
+    ax.set_ylabel("discharge rate [kg/s]")
+    ax.set_title(f"Round silo, W = 100 d (free exponent {free.n:.2f})")
+    ax.legend()
+    fig.savefig(figure, dpi=130)
+    plt.close(fig)
+    return lines
+
+
+def mesh_and_height(rows: list[dict]) -> list[str]:
+    by = {r["label"]: r for r in rows}
+    picks = [("round_D20d", "case mesh (5 / 1.25 mm)"),
+             ("round_D20d_mesh1.41", "sqrt(2) finer"), ("round_D20d_mesh2", "2 times finer")]
+    lines = ["Mesh series at D = 20 d, H = 0.2 m:", ""]
+    lines += table(HEADER, [run_row(by[k], what) for k, what in picks if k in by])
+    rates = [by[k]["mass_flow_rate"] for k, _ in picks if k in by]
+    if len(rates) == 3 and None not in rates:
+        lines += ["", f"Change between the two finest: {rates[2] / rates[1] - 1:+.2%} "
+                  f"(case to sqrt(2): {rates[1] / rates[0] - 1:+.2%})."]
+    heights = [("round_H1W", "H = 1 W"), ("round_H1.5W", "H = 1.5 W"),
+               ("round_D20d", "H = 2 W (the case)"), ("round_H3W", "H = 3 W")]
+    lines += ["", "Fill height at D = 20 d (W = 0.1 m, the silo's diameter):", ""]
+    lines += table(HEADER, [run_row(by[k], what) for k, what in heights if k in by])
+    planar = by.get("round_planar_D20d")
+    if planar and by.get("round_D20d") and planar["status"] == by["round_D20d"]["status"] == \
+            "converged":
+        ratio = by["round_D20d"]["cost_in_linear_solves"] / planar["cost_in_linear_solves"]
+        lines += ["", f"Cost: the round silo {by['round_D20d']['cost_in_linear_solves']:.0f} "
+                  f"linear solves, the planar cases/silo_flat.yaml on the same mesh "
+                  f"{planar['cost_in_linear_solves']:.0f}: ratio **{ratio:.2f}**."]
+    return lines
+
+
+def cone(rows: list[dict], planar: list[dict], figure: Path) -> list[str]:
+    flat = {r["overrides"].get("geometry.half_angle_deg"): r for r in planar
+            if r["label"].endswith("_case")}
+    body = []
+    for r in rows:
+        angle = r["overrides"]["geometry.half_angle_deg"]
+        p = flat.get(angle)
+        body.append(run_row(r, f"{angle:g} deg") + [
+            f"{p['mass_flow_rate']:.4g}" if p and p["mass_flow_rate"] else "-"])
+    lines = table(HEADER + ["planar hopper [kg/(m s)]"], body)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
+    conv = [r for r in rows if r["mass_flow_rate"]]
+    ax.plot([r["overrides"]["geometry.half_angle_deg"] for r in conv],
+            [r["mass_flow_rate"] for r in conv], "o-", label="cone, kg/s")
+    ax.set_xlabel("half-angle [deg]")
+    ax.set_ylabel("discharge rate of the cone [kg/s]")
+    twin = ax.twinx()
+    pconv = [r for r in flat.values() if r["mass_flow_rate"]]
+    twin.plot([r["overrides"]["geometry.half_angle_deg"] for r in pconv],
+              [r["mass_flow_rate"] for r in pconv], "s--", color="C1",
+              label="planar hopper, kg/(m s)")
+    twin.set_ylabel("planar hopper [kg/(m s)]")
+    fig.legend(loc="upper right")
+    ax.set_title("Conical hopper against the planar hopper, D = 20 d")
+    fig.savefig(figure, dpi=130)
+    plt.close(fig)
+    return lines
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--matrix", type=Path, default=ROOT / "docs/silo/matrix")
+    parser.add_argument("--docs", type=Path, default=ROOT / "docs/axisymmetric")
+    args = parser.parse_args()
+    round_rows = read(args.matrix / "matrix_round.csv")
+    lines = ["# Round silo and conical hopper (generated by studies/round_silo_report.py)", "",
+             "Runs by `studies/silo_matrix.py --only round cone` (one `granflow run` each, "
+             "the case's defaults but for the keys named; no error estimate). Rates in kg/s "
+             "for the whole circle; load: the 1-minute load average during the run.", "",
+             "## Beverloo's 3D law: cases/silo_axisymmetric.yaml, H = 0.2 m, case mesh", ""]
+    lines += beverloo(round_rows, args.docs / "round_silo_beverloo.png")
+    lines += ["", "![](round_silo_beverloo.png)", "", "## Mesh, fill height and cost", ""]
+    lines += mesh_and_height(round_rows)
+    lines += ["", "## Conical hopper: cases/hopper_conical.yaml, walked to eps_hat = 1e-6", ""]
+    lines += cone(read(args.matrix / "matrix_cone.csv"), read(args.matrix / "matrix_hopper.csv"),
+                  args.docs / "cone.png")
+    lines += ["", "![](cone.png)", ""]
+    (args.docs / "round_silo.md").write_text("\n".join(str(x) for x in lines))
+    print(f"wrote {args.docs / 'round_silo.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
