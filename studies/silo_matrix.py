@@ -15,7 +15,7 @@ one at a time. Groups:
   finest, walked to eps_hat = 1e-6 (no early stop);
 - ``height``: the flat silo at H = W ... 3 W;
 - ``sandglass``: cases/sandglass.yaml at Basilisk's six orifices on the case mesh and on
-  meshes sqrt(2) and 2 times finer;
+  a mesh sqrt(2) finer (``SANDGLASS_MESHES``; add 2 times finer where time allows);
 - ``round``: cases/silo_axisymmetric.yaml (issue 14): outlets D = 6 ... 30 d on the case
   mesh (Beverloo's 3D law), D = 20 d on meshes sqrt(2) and 2 times finer, fill heights
   H = 1 ... 3 silo diameters, and the planar cases/silo_flat.yaml on the same mesh (cost);
@@ -75,9 +75,12 @@ def height() -> list[tuple[str, str, dict]]:
             for k in (1.0, 1.5, 2.0, 2.5, 3.0)]
 
 
+SANDGLASS_MESHES = (("case", 1.0), ("fine", 2**0.5))     # ("finest", 2.0): 4x the case's time
+
+
 def sandglass() -> list[tuple[str, str, dict]]:
     runs = []
-    for mesh, factor in (("case", 1.0), ("fine", 2**0.5), ("finest", 2.0)):
+    for mesh, factor in SANDGLASS_MESHES:
         for w in HALF_WIDTHS:
             runs.append((f"sandglass_W{w:g}_{mesh}", "cases/sandglass.yaml",
                          {**QUIET, "geometry.orifice_width": round(2 * w, 10),
