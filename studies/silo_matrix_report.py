@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from studies.silo_before import per_eps_table
+from studies.silo_before import per_eps_table, write_csv
 from studies.silo_fits import beverloo_fit, pure_power_law_exponent, shifted_power_law_fit
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,15 +69,6 @@ def read_csv(path: Path) -> list[dict]:
         return []
     with path.open() as stream:
         return [{k: _number(v) for k, v in r.items()} for r in csv.DictReader(stream)]
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    if not rows:
-        return
-    with path.open("w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def extract(runs: Path, docs: Path, labels: list[str]) -> None:

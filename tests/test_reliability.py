@@ -235,15 +235,18 @@ def test_stop_at_safe_points_and_watchdog(monkeypatch):
     with interrupts.stop_signals(immediate=False, on_timeout=fired.append):
         interrupts.safe_point()
         os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(0.5)                                  # no exception: only recorded
+        deadline = time.monotonic() + 10.0               # the watchdog fires GRACE_S later,
+        while not fired and time.monotonic() < deadline:  # later on a loaded machine
+            time.sleep(0.05)                             # no exception: only recorded
         assert fired == [signal.SIGTERM] and interrupts.received() == signal.SIGTERM
         with pytest.raises(interrupts.Interrupted):
             interrupts.safe_point()
     reached = []
-    with interrupts.stop_signals(immediate=True, on_timeout=None):
+    found = signal.getsignal(signal.SIGINT)      # SIG_IGN where the shell started us in the
+    with interrupts.stop_signals(immediate=True, on_timeout=None):   # background
         with pytest.raises(interrupts.Interrupted):
             with interrupts.critical():
                 os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.1)
                 reached.append(True)                     # the block went on to its end
-    assert reached == [True] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert reached == [True] and signal.getsignal(signal.SIGINT) is found
