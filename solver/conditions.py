@@ -60,18 +60,20 @@ class Opening:
     flow_rate_multiplier adds the global unknown lambda (fixed by a FlowRate);
     zero_velocity_components are held at 0 by Dirichlet conditions (0 = u_x).
 
-    free_outflow: the grains leave freely (a silo's orifice, a hopper's outlet), and the
-    pressure equals the normal stress there (Dirichlet; 0 when traction free). With
-    sigma = p (-I + G S) and |G S n| < 1 (G < 1/sqrt(2)), sigma.n = -s n holds only if
-    p = s: imposed weakly (the natural condition alone), the discrete solution keeps a
-    pressure on the opening (docs/decisions/orifice.md). The mass flux through it is the
-    one the mass equation carries (``GranularForms.free_outflow_flux``).
+    pressure_imposed: the grains cross freely (a silo's orifice or free top, a hopper's
+    outlet), and the pressure equals the normal stress there (Dirichlet; 0 when traction
+    free). With sigma = p (-I + G S) and |G S n| < 1 (G < 1/sqrt(2)), sigma.n = -s n holds
+    only if p = s: imposed weakly (the natural condition alone), the discrete solution
+    keeps a pressure on the opening that differs from s (at an orifice it carries
+    pressure; at a free top, dragged down by the walls, it turns negative near them, and
+    Newton stagnates there: docs/decisions/orifice.md). The mass flux through it is the
+    one the mass equation carries (``GranularForms.imposed_pressure_flux``).
     """
 
     normal_stress: float = 0.0
     flow_rate_multiplier: bool = False
     zero_velocity_components: tuple[int, ...] = ()
-    free_outflow: bool = False
+    pressure_imposed: bool = False
 
     @property
     def traction_free(self) -> bool:

@@ -206,8 +206,8 @@ class GranularForms:
         local = fem.assemble_scalar(fem.form(self.mass_flux[boundary]))
         return self.mesh.comm.allreduce(local)
 
-    def free_outflow_flux(self, boundary: str, facets: np.ndarray) -> float:
-        """Mass flux out through a free outlet (``Opening.free_outflow``) as the mass
+    def imposed_pressure_flux(self, boundary: str, facets: np.ndarray) -> float:
+        """Mass flux out through a free outlet (``Opening.pressure_imposed``) as the mass
         equation carries it [kg/(m s)]: its own integral minus the mass equation's
         residual tested with the outlet's nodal indicator. Its pressure is prescribed, so
         the mass equation is not tested there; this is the flux that balances what the
@@ -517,7 +517,7 @@ def _boundary_terms(t: _Terms, domain: DomainMesh,
             out.momentum.append(momentum)
             out.mass.append(mass)
             out.bcs += _dirichlet(V, facets, bc.zero_velocity_components)
-            if bc.free_outflow:      # p = s on it (the Opening docstring)
+            if bc.pressure_imposed:      # p = s on it (the Opening docstring)
                 Q = t.spaces[1]
                 dofs = fem.locate_dofs_topological(Q, t.mesh.topology.dim - 1, facets)
                 out.bcs.append(fem.dirichletbc(out.constants[name], dofs, Q))

@@ -32,19 +32,19 @@ def _assemble(forms: GranularForms, integrand: Any) -> float:
 
 
 def outflow(forms: GranularForms, scene: Scene, name: str) -> float:
-    """Mass flux out through opening ``name`` [kg/(m s)] of the solved domain: through a
-    free outlet the flux the mass equation carries (``GranularForms.free_outflow_flux``),
-    elsewhere int rho u.n."""
+    """Mass flux out through opening ``name`` [kg/(m s)] of the solved domain (negative where
+    the grains enter): through an opening with its pressure imposed the flux the mass
+    equation carries (``GranularForms.imposed_pressure_flux``), elsewhere int rho u.n."""
     bc = scene.boundary_conditions[name]
-    if isinstance(bc, Opening) and bc.free_outflow:
-        return forms.free_outflow_flux(name, scene.domain.facets(name))
+    if isinstance(bc, Opening) and bc.pressure_imposed:
+        return forms.imposed_pressure_flux(name, scene.domain.facets(name))
     return forms.assemble_mass_flux(name)
 
 
 def mass_flows(forms: GranularForms, scene: Scene) -> tuple[float, float]:
     """(in, out) through the openings, kg/(m s), whole width."""
     out = sum(outflow(forms, scene, n) for n in scene.outflow) * scene.width_factor
-    inflow = -sum(forms.assemble_mass_flux(n) for n in scene.inflow) * scene.width_factor
+    inflow = -sum(outflow(forms, scene, n) for n in scene.inflow) * scene.width_factor
     return inflow, out
 
 

@@ -60,9 +60,9 @@ class Scene:
 
     @property
     def free_outlets(self) -> tuple[str, ...]:
-        """Outflow openings the grains leave freely (``Opening.free_outflow``)."""
+        """Outflow openings the grains leave freely (``Opening.pressure_imposed``)."""
         return tuple(n for n in self.outflow
-                     if getattr(self.boundary_conditions[n], "free_outflow", False))
+                     if getattr(self.boundary_conditions[n], "pressure_imposed", False))
 
 
 def grains(case: Case) -> Grains:
@@ -143,10 +143,10 @@ def build_scene(case: Case, comm: MPI.Comm, reference: SectionReference | None =
     else:
         floor = case.floor if case.floor is not None else case.walls
         for name, condition in (("floor", wall_condition(floor)),
-                                ("orifice", Opening(free_outflow=True)),
-                                ("outlet", Opening(free_outflow=True)),
-                                ("top", Opening(normal_stress=surcharge)),
-                                ("inlet", Opening(normal_stress=surcharge))):
+                                ("orifice", Opening(pressure_imposed=True)),
+                                ("outlet", Opening(pressure_imposed=True)),
+                                ("top", Opening(normal_stress=surcharge, pressure_imposed=True)),
+                                ("inlet", Opening(normal_stress=surcharge, pressure_imposed=True))):
             if name in names:
                 conditions[name] = condition
     if symmetric:

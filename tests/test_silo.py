@@ -131,6 +131,25 @@ def test_free_outlet_carries_no_pressure(matrix):
         assert np.all(profile["u_y"][:-1] < 0)
 
 
+def test_free_top_without_surcharge(tmp_path):
+    """A free top (surcharge 0) over a wide orifice (D = 40 d, Coulomb walls): its pressure
+    is imposed like the orifice's (p = 0), so it cannot turn negative near the walls, where
+    Newton stagnated during the opening (docs/decisions/orifice.md, "The free top"); one
+    attempt, mass in = out, p = 0 along the top (to the round-off of evaluating a P1 field
+    at points on the boundary)."""
+    case = silo_case(0.040, "coulomb", top={"surcharge": 0.0})
+    data = case.model_dump(mode="json")
+    data["output"]["profiles"] = [{"name": "top", "start": [0.0, 0.1], "end": [0.05, 0.1],
+                                   "points": 51}]
+    case = Case.model_validate(data)
+    summary = run_case(case, tmp_path)
+    assert summary["status"] == "converged" and summary["attempts"] == 1
+    assert summary["mass_balance_relative_error"] <= 1e-8
+    rho_b = case.material.grain_density * case.material.rheology.phi_max
+    top = read_profile(tmp_path / "profile_top.csv")
+    assert np.max(np.abs(top["pressure"])) <= 1e-6 * rho_b * case.gravity_magnitude * 0.1
+
+
 def test_outlet_floor_converges_and_its_bias_is_within_the_mesh_error(runs, tmp_path):
     """The floor at the outlet (solver.regularization.outlet_floor, kappa rho_b g h) is a
     discretisation choice that vanishes with h. Halving it from kappa = 0.25 to 0.125 moves
