@@ -132,7 +132,7 @@ class _Walk:
         policy, describe = self.policy, self.parameter.describe
         self.last_failure = outcome
         if self.problem.timed_out:
-            return None, f"time limit of {policy.time_limit_s:.0f} s reached at {describe(trial)}"
+            return None, f"time limit of {policy.time_limit_s:.3g} s reached at {describe(trial)}"
         if self.position is None:                       # nothing converged yet: back off
             self.history = list(self.anchor)
             trial -= policy.backoff

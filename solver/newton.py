@@ -188,7 +188,8 @@ class _LoadParameter:
         return position
 
     def describe(self, position: float) -> str:
-        return f"{self.path.label} = {self.path.values(position)}"
+        values = ", ".join(f"{v:.4g}" for v in self.path.values(position))
+        return f"{self.path.label} = {values}"
 
 
 class _Stages:

@@ -92,6 +92,7 @@ class OutputFolder:
         self.staging = self.directory / PARTIAL
         self.previous = self.directory / PREVIOUS
         self.comm = comm
+        self.created = False        # made by this run (rank 0 knows)
 
     def prepare(self) -> None:
         """Create the folder and an empty staging folder; earlier results stay.
@@ -101,6 +102,7 @@ class OutputFolder:
 
     def _create(self) -> None:
         try:
+            self.created = not self.directory.exists()
             self.directory.mkdir(parents=True, exist_ok=True)
             self._recover()
             shutil.rmtree(self.staging, ignore_errors=True)
@@ -195,11 +197,14 @@ class OutputFolder:
             write_atomic(target / SUMMARY, text)
 
     def discard(self) -> None:
-        """Remove the staging folder and undo a swap cut short (this process only, no
-        communication): the end of a run stopped by an exception or a signal."""
+        """Remove the staging folder, undo a swap cut short and remove the folder if this
+        run made it and left it empty (this process only, no communication): the end of a
+        run stopped by an exception or a signal."""
         shutil.rmtree(self.staging, ignore_errors=True)
         with contextlib.suppress(OSError):
             self._recover()
+            if self.created:
+                self.directory.rmdir()      # OSError (kept) unless empty
         self._finished()
 
     def _finished(self) -> None:

@@ -108,6 +108,18 @@ def test_unfinished_runs_are_discarded(tmp_path: Path):
     assert OutputFolder.discard_unfinished() == []
 
 
+def test_a_new_folder_left_empty_is_removed(tmp_path: Path):
+    """A run stopped before it wrote anything leaves no empty folder it made; a folder that
+    existed stays."""
+    OutputFolder.discard_unfinished()
+    new, old = OutputFolder(tmp_path / "new" / "run"), OutputFolder(tmp_path)
+    new.prepare()
+    old.prepare()
+    assert new.directory.is_dir()
+    OutputFolder.discard_unfinished()
+    assert not new.directory.exists() and (tmp_path / "new").is_dir() and tmp_path.is_dir()
+
+
 def test_folder_below_a_file_is_invalid_input(tmp_path: Path):
     (tmp_path / "file").write_text("")
     with pytest.raises(InvalidInput, match=r"cannot create the output folder .*file/out: "
