@@ -190,7 +190,7 @@ def test_mpi_sigterm(tmp_path: Path):
     _, rest = process.communicate(timeout=60)
     assert process.returncode == 143 and time.monotonic() - sent < 15
     assert sum(line.startswith("interrupted by SIGTERM") for line in messages(rest)) == 1
-    assert sorted(p.name for p in out.iterdir()) == []
+    assert not out.exists()          # the run made the folder and leaves nothing in it
 
 
 ONE_RANK_FAULT = """
