@@ -153,7 +153,8 @@ def main() -> int:
     lines += beverloo(round_rows, args.docs / "round_silo_beverloo.png")
     lines += ["", "![](round_silo_beverloo.png)", "", "## Mesh, fill height and cost", ""]
     lines += mesh_and_height(round_rows)
-    lines += ["", "## Conical hopper: cases/hopper_conical.yaml, walked to eps_hat = 1e-6", ""]
+    lines += ["", "## Conical hopper: cases/hopper_conical.yaml (its accuracy stop), beside the "
+              "planar hopper (case mesh, walked to eps_hat = 1e-6)", ""]
     lines += cone(read(args.matrix / "matrix_cone.csv"), read(args.matrix / "matrix_hopper.csv"),
                   args.docs / "cone.png")
     lines += ["", "![](cone.png)", ""]

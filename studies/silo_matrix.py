@@ -9,7 +9,7 @@ one at a time. Groups:
 - ``robustness``: the flat silo (cases/silo_flat.yaml, H = 0.1 m) at D = 5, 8, 12, 20, 30,
   40 d x Coulomb (25 deg) and no-slip walls and floor x top surcharge 0 and 2 rho_p g d,
   on the case mesh;
-- ``beverloo``: D = 5 ... 40 d on the finest mesh of session 3's study (2.5 mm, walls and
+- ``beverloo``: D = 6 ... 30 d on the finest mesh of session 3's study (2.5 mm, walls and
   orifice 0.625 mm), Coulomb walls, surcharge 2 rho_p g d;
 - ``hopper``: cases/hopper.yaml at half-angles 15 ... 75 deg on the case mesh and the
   finest, walked to eps_hat = 1e-6 (no early stop);
@@ -19,8 +19,8 @@ one at a time. Groups:
 - ``round``: cases/silo_axisymmetric.yaml (issue 14): outlets D = 6 ... 30 d on the case
   mesh (Beverloo's 3D law), D = 20 d on meshes sqrt(2) and 2 times finer, fill heights
   H = 1 ... 3 silo diameters, and the planar cases/silo_flat.yaml on the same mesh (cost);
-- ``cone``: cases/hopper_conical.yaml at half-angles 15 ... 75 deg, walked to eps_hat =
-  1e-6 like the planar ``hopper`` group.
+- ``cone``: cases/hopper_conical.yaml at half-angles 15 ... 75 deg, with the case's
+  accuracy stop (walked to eps_hat = 1e-6, 15 ... 30 deg stalled near 1e-3, session 6).
 
 Every run keeps the case's defaults but for the keys named here; no error estimate (it is
 a second solve) and no VTK or picture. The summaries go to ``<docs>/matrix.csv`` (default
@@ -57,7 +57,7 @@ def robustness() -> list[tuple[str, str, dict]]:
 def beverloo() -> list[tuple[str, str, dict]]:
     return [(f"beverloo_D{n}d", "cases/silo_flat.yaml",
              {**QUIET, **FINEST, "geometry.height": 0.1, "geometry.orifice_width": n * D,
-              "top.surcharge": SURCHARGE_2}) for n in (5, 6, 8, 10, 12, 15, 20, 25, 30, 40)]
+              "top.surcharge": SURCHARGE_2}) for n in (6, 8, 10, 12, 15, 20, 25, 30)]
 
 
 def hopper() -> list[tuple[str, str, dict]]:
@@ -103,7 +103,7 @@ def round_silo() -> list[tuple[str, str, dict]]:
 
 def cone() -> list[tuple[str, str, dict]]:
     return [(f"cone_{angle:g}deg", "cases/hopper_conical.yaml",
-             {**QUIET, "geometry.half_angle_deg": angle, "solver.accuracy": None})
+             {**QUIET, "geometry.half_angle_deg": angle})
             for angle in (15.0, 22.5, 30.0, 45.0, 60.0, 75.0)]
 
 

@@ -305,7 +305,7 @@ def beverloo_blocks(rows: list[dict]) -> tuple[dict[str, list[str]], dict]:
     series = {}
     for name, lo, hi in (("all", 0, 99), ("6-30", 6, 30), ("12-25", 12, 25)):
         pick = (D / D_GRAIN >= lo - 1e-9) & (D / D_GRAIN <= hi + 1e-9)
-        if pick.sum() >= 3:
+        if pick.sum() >= 3 and not any(np.array_equal(pick, s[0]) for s in series.values()):
             series[name] = (pick, fits(D[pick], W[pick], RHO_B, G, D_GRAIN),
                             fits(D[pick], V[pick], RHO_B, G, D_GRAIN))
     fit_rows = []
@@ -641,6 +641,8 @@ def sandglass_figure(fitted: dict, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
     styles = {"Basilisk, published (LEVEL 7)": ("k", "s"),
+              "granflow Q (volume flux), case mesh": ("C1", "o"),
+              "granflow Q (volume flux), fine mesh": ("C2", "o"),
               "granflow Q (volume flux), finest mesh": ("C3", "o"),
               "granflow mass rate, finest mesh": ("C0", "^")}
     for name, (colour, marker) in styles.items():
