@@ -237,6 +237,11 @@ class Wall(_Strict):
 class Top(_Strict):
     surcharge: float = _field(0.0, "normal stress on the top (inflow allowed); 0 = free surface",
                               "Pa", ge=0)
+    pressure_imposed: bool = _field(
+        False, "silos and hoppers: impose p = surcharge on the top and inlet (Dirichlet) "
+        "instead of the traction alone (weakly); converges wide orifices under a free top "
+        "next to Coulomb walls, but stalls more no-slip cases and moves the rate with the "
+        "outlet floor (docs/decisions/orifice.md, \"The free top\")")
 
 
 class Flow(_Strict):

@@ -22,9 +22,11 @@ one at a time. Groups:
 - ``cone``: cases/hopper_conical.yaml at half-angles 15 ... 75 deg, with the case's
   accuracy stop (walked to eps_hat = 1e-6, 15 ... 30 deg stalled near 1e-3, session 6).
 
-Every run keeps the case's defaults but for the keys named here; no error estimate (it is
-a second solve) and no VTK or picture. The summaries go to ``<docs>/matrix.csv`` (default
-docs/silo/matrix/), one row per run: status, attempts, iterations, cost, rate, eps reached.
+Every run keeps the case's defaults but for the keys named here (``--top-imposed`` adds
+``top.pressure_imposed: true``: the free top's pressure imposed, docs/decisions/orifice.md);
+no error estimate (it is a second solve) and no VTK or picture. The summaries go to
+``<docs>/matrix.csv`` (default docs/silo/matrix/), one row per run: status, attempts,
+iterations, cost, rate, eps reached.
 """
 
 from __future__ import annotations
@@ -136,10 +138,14 @@ def main() -> int:
     parser.add_argument("--runs", type=Path, default=ROOT / "results" / "silo_matrix")
     parser.add_argument("--docs", type=Path, default=ROOT / "docs" / "silo" / "matrix")
     parser.add_argument("--reuse", action="store_true", help="tables from the runs there")
+    parser.add_argument("--top-imposed", action="store_true",
+                        help="every run with top.pressure_imposed: true")
     args = parser.parse_args()
     basilisk, rows = published(), []
     for group in args.only or list(GROUPS):
         for label, case_file, overrides in GROUPS[group]():
+            if args.top_imposed:
+                overrides = {**overrides, "top.pressure_imposed": True}
             if not args.reuse:
                 run_one(label, case_file, overrides, args.runs)
             if (args.runs / label / "study_run.json").exists():

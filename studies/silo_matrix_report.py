@@ -205,7 +205,7 @@ def robustness_blocks(rows: list[dict]) -> dict[str, list[str]]:
     ]
     if share:
         summary.append("- the orifice-opening load path (the stages with a `load` in "
-                       f"summary.json, all at eps_hat 1e-2) takes {min(share):.0%} ... "
+                       f"summary.json, all at eps_hat 0.1) takes {min(share):.0%} ... "
                        f"{max(share):.0%} of a converged run's Newton iterations (median "
                        f"{np.median(share):.0%}); the eps walk "
                        f"after it, {min(r['walk_iterations'] for r in conv)} ... "

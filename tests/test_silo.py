@@ -132,12 +132,12 @@ def test_free_outlet_carries_no_pressure(matrix):
 
 
 def test_free_top_without_surcharge(tmp_path):
-    """A free top (surcharge 0) over a wide orifice (D = 40 d, Coulomb walls): its pressure
-    is imposed like the orifice's (p = 0), so it cannot turn negative near the walls, where
-    Newton stagnated during the opening (docs/decisions/orifice.md, "The free top"); one
-    attempt, mass in = out, p = 0 along the top (to the round-off of evaluating a P1 field
-    at points on the boundary)."""
-    case = silo_case(0.040, "coulomb", top={"surcharge": 0.0})
+    """A free top (surcharge 0) over a wide orifice (D = 40 d, Coulomb walls) with
+    ``top.pressure_imposed``: p = 0 imposed like the orifice's, so it cannot turn negative
+    near the walls, where Newton stagnates during the opening with the weak top
+    (docs/decisions/orifice.md, "The free top"); one attempt, mass in = out, p = 0 along
+    the top (to the round-off of evaluating a P1 field at points on the boundary)."""
+    case = silo_case(0.040, "coulomb", top={"surcharge": 0.0, "pressure_imposed": True})
     data = case.model_dump(mode="json")
     data["output"]["profiles"] = [{"name": "top", "start": [0.0, 0.1], "end": [0.05, 0.1],
                                    "points": 51}]
