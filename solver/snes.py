@@ -28,6 +28,7 @@ from solver.forms import GranularForms
 if TYPE_CHECKING:
     from solver.case import SolverOptions
 
+STAGNATED = -100      # granflow's own reason (NewtonOptions.stagnation_window)
 SNES_REASONS = {
     2: "converged: residual below atol", 3: "converged: residual below rtol",
     4: "converged: scaled Newton update negligible (step tolerance or round-off floor)",
@@ -38,6 +39,7 @@ SNES_REASONS = {
     -7: "diverged: inner solve", -8: "diverged: local minimum",
     -9: "diverged: residual grew (dtol)",
     -10: "diverged: Jacobian domain", -11: "diverged: trust region delta",
+    STAGNATED: "diverged: stagnating (residual fell less than 2x over the stagnation window)",
 }
 
 _prefix_counter = itertools.count()
@@ -76,6 +78,11 @@ class NewtonOptions:
     unknown by more than step_tolerance times its scale (sqrt(g d) for u, rho_p g d for p
     and lambda; intermediate_step_tolerance on continuation stages before the last), or
     by less than floor_tolerance when the residual no longer drops by 5x per iteration.
+    Divergence: max_iterations, or (stagnation_window > 0) a residual above
+    step_test_residual that fell by less than 2x over the last stagnation_window
+    iterations: such a Newton solve is far from its basin and ends without spending the rest
+    of max_iterations, so that the continuation can shorten its step at once (measured in
+    docs/silo/strategy.md: the failed steps were 25-iteration crawls at a ratio ~0.95).
     The update tests are needed because at small eps the residual stalls at a round-off
     floor that grows like 1/eps (the plug viscosity ~ p mu_s / eps multiplies round-off in
     D(u)) while Newton converges quadratically down to it; after an update below
@@ -93,6 +100,7 @@ class NewtonOptions:
     floor_tolerance: float
     step_test_residual: float
     min_lambda: float
+    stagnation_window: int
     mumps_workspace_percent: int
     linear_solver: str
     extra_options: dict[str, object] = field(default_factory=dict)
@@ -104,7 +112,8 @@ class NewtonOptions:
                    rtol=n.rtol, step_tolerance=n.step_tolerance,
                    intermediate_step_tolerance=n.intermediate_step_tolerance,
                    floor_tolerance=n.floor_tolerance, step_test_residual=n.step_test_residual,
-                   min_lambda=n.min_lambda, mumps_workspace_percent=n.mumps_workspace_percent,
+                   min_lambda=n.min_lambda, stagnation_window=n.stagnation_window,
+                   mumps_workspace_percent=n.mumps_workspace_percent,
                    linear_solver=s.linear_solver, extra_options=dict(s.petsc_options))
 
     def petsc_options(self) -> dict[str, object]:
@@ -115,6 +124,14 @@ class NewtonOptions:
                 "snes_rtol": self.rtol, **linear,
                 "mat_mumps_icntl_14": self.mumps_workspace_percent,
                 **self.extra_options}
+
+
+def stagnating(norms: list[float], window: int, far: float) -> bool:
+    """The residual norms of a Newton solve so far (first to last) show a solve far from
+    its basin: the last is above ``far`` and fell by less than 2x over the last ``window``
+    iterations (window 0: never). See NewtonOptions."""
+    return (window > 0 and len(norms) > window and norms[-1] > far
+            and norms[-1] > 0.5 * norms[-1 - window])
 
 
 @dataclass(slots=True)
@@ -167,6 +184,8 @@ class SnesProblem:
         self._weights = self._unknown_weights()
         self._work = self._weights.duplicate()
         self._first_norm = self._last_norm = 0.0
+        self._norms: list[float] = []      # this solve's residual norms, for stagnation
+        self.stagnated = False
         self.final = True                 # strict (final) or intermediate step tolerance
         self.deadline, self.timed_out = math.inf, False
         self.max_iterations = newton.max_iterations
@@ -259,9 +278,11 @@ class SnesProblem:
             self.timed_out = True
             return reason.DIVERGED_MAX_IT
         if iteration == 0:
+            self._norms, self.stagnated = [residual_norm], False
             self._first_norm = self._last_norm = residual_norm
             return reason.CONVERGED_FNORM_ABS if residual_norm <= options.atol \
                 else reason.ITERATING
+        self._norms.append(residual_norm)
         if residual_norm <= options.atol:
             return reason.CONVERGED_FNORM_ABS
         if residual_norm <= options.rtol * self._first_norm:
@@ -276,6 +297,10 @@ class SnesProblem:
             return reason.CONVERGED_SNORM_RELATIVE
         if iteration >= self.max_iterations:
             return reason.DIVERGED_MAX_IT
+        if stagnating(self._norms, self.newton.stagnation_window,
+                      self.newton.step_test_residual):
+            self.stagnated = True
+            return reason.DIVERGED_MAX_IT        # reported as STAGNATED by ``solve``
         return reason.ITERATING
 
     def _update_dual(self, snes: PETSc.SNES, iteration: int) -> None:
@@ -308,28 +333,34 @@ class SnesProblem:
             # newtonls's own step test (snes_stol) fired on a negligible step from a state
             # that does not solve the problem (a singular Jacobian): not a convergence
             reason = PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH
+        if self.stagnated and reason == PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT:
+            reason = STAGNATED
         return StageRecord(stage, eps_hat, eps_u_hat, reason > 0, reason,
                            snes.getIterationNumber(), norm,
                            linear_iterations=list(self._linear_iterations))
 
-    def time_one_linear_solve(self) -> float:
+    def time_one_linear_solve(self, repeats: int = 3) -> float:
         """Wall time of one residual + Jacobian assembly + LU factorisation + solve at the
-        current state: the unit of ``cost_in_linear_solves`` (the run's cost in it)."""
+        current state: the unit of ``cost_in_linear_solves`` (the run's cost in it). The
+        fastest of ``repeats`` (the slowest rank's time each): one sample on a shared
+        machine varied by 2x between runs, the minimum is what the work itself takes."""
         problem, snes = self.problem, self.snes
         x, b, A = problem.x, problem.b, problem.A
         ksp = snes.getKSP()
         update = x.duplicate()
         comm = self.forms.mesh.comm
-        comm.Barrier()
-        start = time.perf_counter()
-        snes.computeFunction(x, b)
-        snes.computeJacobian(x, A, problem.P_mat or A)
-        ksp.setOperators(A, problem.P_mat or A)
-        ksp.setUp()
-        ksp.solve(b, update)
-        elapsed = time.perf_counter() - start
+        times = []
+        for _ in range(repeats):
+            comm.Barrier()
+            start = time.perf_counter()
+            snes.computeFunction(x, b)
+            snes.computeJacobian(x, A, problem.P_mat or A)
+            ksp.setOperators(A, problem.P_mat or A)
+            ksp.setUp()
+            ksp.solve(b, update)
+            times.append(comm.allreduce(time.perf_counter() - start, op=MPI.MAX))
         update.destroy()
-        return comm.allreduce(elapsed, op=MPI.MAX)
+        return min(times)
 
     def work(self) -> tuple[int, int]:
         """(linear iterations, residual evaluations) of the last solve."""
