@@ -78,11 +78,11 @@ class NewtonOptions:
     unknown by more than step_tolerance times its scale (sqrt(g d) for u, rho_p g d for p
     and lambda; intermediate_step_tolerance on continuation stages before the last), or
     by less than floor_tolerance when the residual no longer drops by 5x per iteration.
-    Divergence: max_iterations, or (stagnation_window > 0) a residual above
-    step_test_residual that fell by less than 2x over the last stagnation_window
-    iterations: such a Newton solve is far from its basin and ends without spending the rest
-    of max_iterations, so that the continuation can shorten its step at once (measured in
-    docs/silo/strategy.md: the failed steps were 25-iteration crawls at a ratio ~0.95).
+    Divergence: max_iterations, or (stagnation_window > 0) from iteration
+    2 stagnation_window on, a residual above step_test_residual that fell by less than 2x
+    over the last stagnation_window iterations: such a solve started outside Newton's
+    basin, and the continuation's shorter step costs less than the rest of max_iterations
+    (docs/decisions/newton-stagnation.md).
     The update tests are needed because at small eps the residual stalls at a round-off
     floor that grows like 1/eps (the plug viscosity ~ p mu_s / eps multiplies round-off in
     D(u)) while Newton converges quadratically down to it; after an update below
@@ -128,9 +128,10 @@ class NewtonOptions:
 
 def stagnating(norms: list[float], window: int, far: float) -> bool:
     """The residual norms of a Newton solve so far (first to last) show a solve far from
-    its basin: the last is above ``far`` and fell by less than 2x over the last ``window``
-    iterations (window 0: never). See NewtonOptions."""
-    return (window > 0 and len(norms) > window and norms[-1] > far
+    its basin: after 2 ``window`` iterations (the first ``window`` are Newton's damped
+    start, which may crawl and still converge), the last is above ``far`` and fell by less
+    than 2x over the last ``window`` iterations (window 0: never). See NewtonOptions."""
+    return (window > 0 and len(norms) > 2 * window and norms[-1] > far
             and norms[-1] > 0.5 * norms[-1 - window])
 
 
