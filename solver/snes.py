@@ -39,7 +39,8 @@ SNES_REASONS = {
     -7: "diverged: inner solve", -8: "diverged: local minimum",
     -9: "diverged: residual grew (dtol)",
     -10: "diverged: Jacobian domain", -11: "diverged: trust region delta",
-    STAGNATED: "diverged: stagnating (residual fell less than 2x over the stagnation window)",
+    STAGNATED: "diverged: stagnating (residual fell less than 2x over the last "
+               "solver.newton.stagnation_window iterations; 0 turns this test off)",
 }
 
 _prefix_counter = itertools.count()
