@@ -348,9 +348,11 @@ class Newton(_Strict):
         1.0e-4, "the step tests apply only below this dimensionless residual")
     min_lambda: Positive = _field(1.0e-6, "smallest line-search step, relative to the Newton step")
     stagnation_window: int = _field(
-        5, "from iteration 2x this on, a stage ends as failed once its residual, still above "
-        "step_test_residual, fell by less than 2x over this many iterations (the continuation "
-        "then shortens its step); 0: only max_iterations ends it", ge=0, le=10_000)
+        0, "0: only max_iterations ends a stage; n > 0: from iteration 2n on, a stage also ends "
+        "as failed once its residual, still above step_test_residual, fell by less than 2x "
+        "over the last n iterations (the continuation then shortens its step): fewer "
+        "iterations where the walk's stages converge quickly, failures of some scenes that "
+        "converge without it (docs/decisions/newton-stagnation.md)", ge=0, le=10_000)
     mumps_workspace_percent: int = _field(100, "MUMPS workspace increase (ICNTL(14))", ge=0,
                                           le=100_000)
     direct_max_iterations: int = _field(

@@ -9,7 +9,7 @@ import pytest
 
 from solver.snes import stagnating
 
-WINDOW, FAR = 5, 1.0e-4     # the schema's stagnation_window and step_test_residual
+WINDOW, FAR = 5, 1.0e-4     # the window measured, and the schema's step_test_residual
 
 # the opening's first step to t = 1 (failed after 25 iterations before the test)
 CRAWL = [2.6e1, 2.6e1, 2.6e1, 2.3e1, 2.1e1, 2.1e1, 2.0e1, 2.0e1, 1.6e1, 1.6e1, 1.3e1]
