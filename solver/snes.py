@@ -185,8 +185,7 @@ class SnesProblem:
         self._wrap_jacobian()
         self._weights = self._unknown_weights()
         self._work = self._weights.duplicate()
-        self._first_norm = self._last_norm = 0.0
-        self._norms: list[float] = []      # this solve's residual norms, for stagnation
+        self._norms: list[float] = []      # this solve's residual norms, first to last
         self.stagnated = False
         self.final = True                 # strict (final) or intermediate step tolerance
         self.deadline, self.timed_out = math.inf, False
@@ -281,18 +280,16 @@ class SnesProblem:
             return reason.DIVERGED_MAX_IT
         if iteration == 0:
             self._norms, self.stagnated = [residual_norm], False
-            self._first_norm = self._last_norm = residual_norm
             return reason.CONVERGED_FNORM_ABS if residual_norm <= options.atol \
                 else reason.ITERATING
         self._norms.append(residual_norm)
         if residual_norm <= options.atol:
             return reason.CONVERGED_FNORM_ABS
-        if residual_norm <= options.rtol * self._first_norm:
+        if residual_norm <= options.rtol * self._norms[0]:
             return reason.CONVERGED_FNORM_RELATIVE
         self._work.pointwiseMult(snes.getSolutionUpdate(), self._weights)
         update = self._work.norm(PETSc.NormType.NORM_INFINITY)
-        stalled = residual_norm > 0.2 * self._last_norm    # far from quadratic decrease
-        self._last_norm = residual_norm
+        stalled = residual_norm > 0.2 * self._norms[-2]    # far from quadratic decrease
         tolerance = options.step_tolerance if self.final else options.intermediate_step_tolerance
         if residual_norm <= options.step_test_residual and (
                 update <= tolerance or (stalled and update <= options.floor_tolerance)):
