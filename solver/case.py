@@ -242,6 +242,12 @@ class Top(_Strict):
         "instead of the traction alone (weakly); converges wide orifices under a free top "
         "next to Coulomb walls, but stalls more no-slip cases and moves the rate with the "
         "outlet floor (docs/decisions/orifice.md, \"The free top\")")
+    inflow_density: Literal["at_rest", "interior"] = _field(
+        "at_rest", "silos and hoppers: density of the grains fed through the top and inlet: "
+        "`at_rest` rho_p phi_max (material at rest, I = 0: upwind data of the mass equation), "
+        "`interior` the state's own density there, which dilates where p -> 0 and the walls "
+        "shear the top layer; a free top over a wide orifice then stalls "
+        "(docs/decisions/orifice.md, \"The free top's inflow density\")")
 
 
 class Flow(_Strict):

@@ -65,15 +65,20 @@ class Opening:
     free). With sigma = p (-I + G S) and |G S n| < 1 (G < 1/sqrt(2)), sigma.n = -s n holds
     only if p = s: imposed weakly (the natural condition alone), the discrete solution
     keeps a pressure on the opening that differs from s (at an orifice it carries
-    pressure; at a free top, dragged down by the walls, it turns negative near them, and
-    Newton stagnates there: docs/decisions/orifice.md). The mass flux through it is the
-    one the mass equation carries (``GranularForms.imposed_pressure_flux``).
+    pressure; at a free top, dragged down by the walls, it turns negative near them:
+    docs/decisions/orifice.md). The mass flux through it is the one the mass equation
+    carries (``GranularForms.imposed_pressure_flux``).
+
+    inflow_at_rest: grains enter through it at the density of the jammed state,
+    rho_p phi_max (a silo's top fed with material at rest), not at the state's own density
+    there, which dilates where p -> 0 and the walls shear the top layer.
     """
 
     normal_stress: float = 0.0
     flow_rate_multiplier: bool = False
     zero_velocity_components: tuple[int, ...] = ()
     pressure_imposed: bool = False
+    inflow_at_rest: bool = False
 
     @property
     def traction_free(self) -> bool:

@@ -449,10 +449,16 @@ def _coulomb_wall(t: _Terms, tag: int, tan_delta: fem.Constant
 def _opening(t: _Terms, tag: int, bc: Opening, normal_stress: fem.Constant
              ) -> tuple[ufl.Form, ufl.Form, ufl.Form]:
     """An opening: the normal load -(s + lambda) n on the momentum, the mass flux
-    rho (u . n) q on the mass equation, and the outward mass flux form."""
+    rho (u . n) q on the mass equation, and the outward mass flux form. An inflow at rest
+    (``Opening.inflow_at_rest``) carries the grains in at rho_p phi_max, the density of the
+    jammed state F(phi) = 0: the incoming density is upwind data of the mass equation, not
+    the state's own density at the opening (docs/decisions/orifice.md, "The free top's
+    inflow density")."""
     lam = t.unknowns[2] if bc.flow_rate_multiplier else None
     load = normal_stress if lam is None else normal_stress + lam
-    flux = t.fields["density"] * ufl.dot(t.u, t.n)
+    density = t.law.grain_density * t.c["phi_max"] if bc.inflow_at_rest \
+        else t.fields["density"]
+    flux = density * ufl.dot(t.u, t.n)
     ds = t.ds(tag)
     return load * ufl.dot(t.tests[0], t.n) * ds, flux * t.tests[1] * ds, flux * ds
 

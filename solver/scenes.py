@@ -142,7 +142,8 @@ def build_scene(case: Case, comm: MPI.Comm, reference: SectionReference | None =
         flow_rate = FlowRate(boundary="outlet", mass_flow_rate=mdot)
     else:
         floor = case.floor if case.floor is not None else case.walls
-        top = Opening(normal_stress=surcharge, pressure_imposed=case.top.pressure_imposed)
+        top = Opening(normal_stress=surcharge, pressure_imposed=case.top.pressure_imposed,
+                      inflow_at_rest=case.top.inflow_density == "at_rest")
         for name, condition in (("floor", wall_condition(floor)),
                                 ("orifice", Opening(pressure_imposed=True)),
                                 ("outlet", Opening(pressure_imposed=True)),

@@ -150,6 +150,26 @@ def test_free_top_without_surcharge(tmp_path):
     assert np.max(np.abs(top["pressure"])) <= 1e-6 * rho_b * case.gravity_magnitude * 0.1
 
 
+def test_free_top_fed_at_rest(tmp_path):
+    """The default free top (weak traction, ``top.inflow_density: at_rest``) over a wide
+    orifice (D = 40 d, Coulomb walls, no surcharge): one attempt, and the inflow is the
+    volume flux through the top times rho_p phi_max, the volume flux integrated here from
+    the velocity profile along the top (trapezoid rule on 201 points), not from the forms
+    (docs/decisions/orifice.md, "The free top's inflow density"). With the state's own
+    density at the top (`interior`) this silo's opening stalls (at the orifice stress
+    198 Pa, measured)."""
+    top_line = {"name": "top", "start": [0.0, 0.1], "end": [0.05, 0.1], "points": 201}
+    case = silo_case(0.040, "coulomb", top={"surcharge": 0.0},
+                     output={"profiles": [top_line]})
+    summary = run_case(case, tmp_path)
+    assert summary["status"] == "converged" and summary["attempts"] == 1
+    assert summary["mass_balance_relative_error"] <= 1e-8
+    top = read_profile(tmp_path / "profile_top.csv")
+    volume_flux = -2 * np.trapezoid(top["u_y"], top["x"])       # both halves
+    rho_b = case.material.grain_density * case.material.rheology.phi_max
+    assert summary["mass_flow_in"] == pytest.approx(rho_b * volume_flux, rel=2e-3)
+
+
 def test_outlet_floor_converges_and_its_bias_is_within_the_mesh_error(runs, tmp_path):
     """The floor at the outlet (solver.regularization.outlet_floor, kappa rho_b g h) is a
     discretisation choice that vanishes with h. Halving it from kappa = 0.25 to 0.125 moves
