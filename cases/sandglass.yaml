@@ -20,7 +20,7 @@ geometry:
   symmetry: true
 walls: {no_slip: true}        # Basilisk: u.n = u.t = 0 on the sides
 floor: {no_slip: true}        # and on the floor outside the hole
-top: {surcharge: 0.0}         # free top, inflow allowed (keeps the fill level)
+top: {surcharge: 0.0}         # free top, grains fed at rest (keeps the fill level)
 mesh:
   cell_size: 0.1
   wall_cell_size: 0.025
