@@ -134,11 +134,12 @@ def test_free_outlet_carries_no_pressure(matrix):
 def test_free_top_without_surcharge(tmp_path):
     """A free top (surcharge 0) over a wide orifice (D = 40 d, Coulomb walls) with
     ``top.pressure_imposed``: p = 0 imposed like the orifice's, so it cannot turn negative
-    near the walls, where Newton stagnates during the opening with the weak top
-    (docs/decisions/orifice.md, "The free top"); one attempt, mass in = out, p = 0 along
-    the top. p is exactly 0 at every top node (measured in the VTK); a profile point on a
-    top vertex can be evaluated in a cell below it that touches the top only there, which
-    gave 4.5e-4 Pa (3e-7 rho_b g H) at x = 19 mm: hence the bound 1e-6 rho_b g H."""
+    near the walls, where Newton stagnated during the opening with the weak top fed at
+    the state's own density (docs/decisions/orifice.md, "The free top"); one attempt,
+    mass in = out, p = 0 along the top. p is exactly 0 at every top node (measured in the
+    VTK); a profile point on a top vertex can be evaluated in a cell below it that touches
+    the top only there, which gave 4.5e-4 Pa (3e-7 rho_b g H) at x = 19 mm: hence the
+    bound 1e-6 rho_b g H."""
     top_line = {"name": "top", "start": [0.0, 0.1], "end": [0.05, 0.1], "points": 51}
     case = silo_case(0.040, "coulomb", top={"surcharge": 0.0, "pressure_imposed": True},
                      output={"profiles": [top_line]})
