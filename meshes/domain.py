@@ -79,6 +79,26 @@ class DomainMesh:
         local = float(lengths.sum()) if len(f) else 0.0
         return self.comm.allreduce(local, op=MPI.SUM)
 
+    def distance(self, name: str, points: np.ndarray) -> np.ndarray:
+        """Distance from each of ``points`` (n x 2 or n x 3, this rank's) to boundary
+        ``name``: the nearest of its straight facets, gathered from every rank (a boundary
+        has few facets next to the domain's points)."""
+        fdim = self.mesh.topology.dim - 1
+        f = self.facets(name)
+        f = f[f < self.mesh.topology.index_map(fdim).size_local]
+        nodes = dolfinx.mesh.entities_to_geometry(self.mesh, fdim, f)
+        x = self.mesh.geometry.x[:, :2]
+        local = np.stack([x[nodes[:, 0]], x[nodes[:, 1]]], axis=1).reshape(-1, 2, 2)
+        segments = np.concatenate(self.comm.allgather(local))
+        a, ab = segments[:, 0], segments[:, 1] - segments[:, 0]
+        distances = np.empty(len(points))
+        for start in range(0, len(points), 4096):      # bounded memory on fine meshes
+            q = points[start:start + 4096, None, :2] - a[None]
+            s = np.clip(np.sum(q * ab, axis=2) / np.sum(ab * ab, axis=1), 0.0, 1.0)
+            distances[start:start + 4096] = np.min(
+                np.linalg.norm(q - s[..., None] * ab, axis=2), axis=1)
+        return distances
+
     def num_facets(self, name: str) -> int:
         """Global number of facets of boundary ``name``."""
         fdim = self.mesh.topology.dim - 1

@@ -293,12 +293,19 @@ class Regularization(_Strict):
                                 "eps_u^2), in units of sqrt(g d)")
     pressure_floor: Positive = _field(1.0e-2, "p_floor of the smooth floor p_+ = (p + sqrt(p^2 + "
                                       "p_floor^2))/2 used where sqrt(p) and p G appear, in units "
-                                      "of rho_p g d (raised at free outlets: `outlet_floor`)")
+                                      "of rho_p g d (raised at free outlets, `outlet_floor`, "
+                                      "and next to free tops, `top_floor`)")
     outlet_floor: Positive = _field(
         1.0, "at a free outlet (silo orifice, hopper outlet) the pressure floor is at least this "
         "times rho_b g h, h the outlet's cell size: the pressure over about one cell, over "
         "which the floor spreads the dilation at p -> 0; it vanishes with h "
         "(docs/decisions/orifice.md)")
+    top_floor: Annotated[float, Field(ge=0)] = _field(
+        1.0, "next to a free top (a silo's or hopper's) the pressure floor is at least this "
+        "times rho_b g h_top exp(-distance / h_top), h_top the top's mean cell size: the "
+        "outlet's rule on the top's cells, where an unloaded top meets a no-slip wall and "
+        "its layer at the wall goes into tension; 0: no raised floor "
+        "(docs/decisions/orifice.md, \"The free top's floor\")")
     inertial_number_cap: Positive = _field(
         1.5, "I_max of the smooth cap I / (1 + (I/I_max)^8)^(1/8) on the inertial number fed to "
         "F^-1: where p vanishes (a free orifice) I grows without bound and phi(I) would turn "

@@ -83,7 +83,7 @@ from solver.conditions import (
 )
 from solver.coordinates import Coordinates
 from solver.dual import DualStress
-from solver.regularization import RegularisedLaw, Scales
+from solver.regularization import FloorLayer, RegularisedLaw, Scales
 from solver.rheology import PARAMETER_NAMES
 from solver.wellposedness import barker_gray_ufl, ill_posed_ufl
 
@@ -97,6 +97,8 @@ class DomainMesh(Protocol):
     mesh: dolfinx.mesh.Mesh
     facet_tags: dolfinx.mesh.MeshTags
     boundaries: dict[str, int]
+
+    def distance(self, name: str, points: np.ndarray) -> np.ndarray: ...
 
 
 ELEMENTS: dict[str, tuple[int, int]] = {"taylor_hood": (2, 1), "p1p1": (1, 1)}
@@ -120,6 +122,7 @@ class FormOptions:
     pressure_stabilization: float
     inertial_number_cap: float
     linearization: str             # "primal" | "primal_dual" (``DualStress``)
+    floor_layers: tuple[FloorLayer, ...] = ()   # the floor raised next to free tops
 
     @classmethod
     def from_solver(cls, s: SolverOptions) -> FormOptions:
@@ -328,13 +331,28 @@ def _constants(mesh: dolfinx.mesh.Mesh, grains: Grains, options: FormOptions
     return {name: _constant(mesh, value) for name, value in values.items()}
 
 
-def _law(c: dict[str, fem.Constant], grains: Grains) -> RegularisedLaw:
-    """The regularised law on the UFL constants of ``c``."""
+def _law(c: dict[str, fem.Constant], grains: Grains, pressure_floor_hat: Any) -> RegularisedLaw:
+    """The regularised law on the UFL constants of ``c``, with the floor ``pressure_floor_hat``
+    (``_pressure_floor``)."""
     return RegularisedLaw.from_dimensionless(
         grains.rheology, _scales(c), eps_hat=c["eps_hat"], eps_u_hat=c["eps_u_hat"],
-        pressure_floor_hat=c["pressure_floor_hat"],
+        pressure_floor_hat=pressure_floor_hat,
         inertial_number_cap=c["inertial_number_cap"],
         constants={name: c[name] for name in PARAMETER_NAMES})
+
+
+def _pressure_floor(domain: DomainMesh, space: fem.FunctionSpace, c: dict[str, fem.Constant],
+                    layers: tuple[FloorLayer, ...]) -> Any:
+    """The floor [rho_p |g| d]: the constant ``pressure_floor_hat``, raised next to free
+    tops to the largest ``FloorLayer`` floor_hat exp(-distance / thickness), interpolated
+    in ``space`` (P1: the floor varies over a layer of cells)."""
+    if not layers:
+        return c["pressure_floor_hat"]
+    points = space.tabulate_dof_coordinates()
+    raised = fem.Function(space, name="raised_pressure_floor")
+    raised.x.array[:] = np.max([layer.floor_hat * np.exp(
+        -domain.distance(layer.boundary, points) / layer.thickness) for layer in layers], axis=0)
+    return ufl.max_value(c["pressure_floor_hat"], raised)
 
 
 def _spaces(mesh: dolfinx.mesh.Mesh, element: str, with_multiplier: bool
@@ -606,7 +624,9 @@ def build_problem(domain: DomainMesh, grains: Grains,
     c = _constants(mesh, grains, options)
     coordinates = Coordinates(mesh, axisymmetric, c["grain_diameter"])
     t = _Terms(mesh, domain.facet_tags, spaces, unknowns, ufl.TestFunctions(W),
-               ufl.TrialFunctions(W), c, _law(c, grains), options, coordinates)
+               ufl.TrialFunctions(W), c,
+               _law(c, grains, _pressure_floor(domain, spaces[1], c, options.floor_layers)),
+               options, coordinates)
     bounds = _boundary_terms(t, domain, conditions)
     scales = _scales(c)
     momentum_scale, mass_scale = 1 / scales.momentum_residual, 1 / scales.mass_residual

@@ -22,7 +22,9 @@ The floor: where the pressure vanishes (a free outlet, p = 0) I grows without bo
 the grains dilate to F^-1(I_max) in a layer where p < (d |gamma_dot| / I_max)^2 rho_p, a
 fraction of a grain thick; the floor spreads that layer over the pressure range p_floor,
 and at a free outlet p_floor is tied to the outlet's cells (``solver.scenes``), so that
-the layer spans about one cell and vanishes with it (docs/decisions/orifice.md).
+the layer spans about one cell and vanishes with it (docs/decisions/orifice.md). A free
+top has the same layer, where its pressure falls to the surcharge; there the floor is
+raised to the top's own cell size, in a layer as thick (``FloorLayer``).
 
 The regularisation parameters are dimensionless in the case file (``Scales``):
 eps = eps_hat sqrt(|g|/d), eps_u = eps_u_hat sqrt(|g| d), p_floor = p_floor_hat rho_p |g| d.
@@ -79,6 +81,22 @@ class Scales:
     def mass_residual(self) -> Any:
         """rho_p sqrt(|g| d) d: the mass residual's scale (a mass flux per depth)."""
         return self.grain_density * self.velocity * self.grain_diameter
+
+
+@dataclass(frozen=True, slots=True)
+class FloorLayer:
+    """The floor raised next to a free top: ``floor_hat`` [rho_p |g| d] on boundary
+    ``boundary``, decaying as exp(-distance / thickness) into the domain (thickness [m]);
+    the floor is the larger of this and the scene's own everywhere.
+
+    Why: where a no-slip wall meets a free top without surcharge, the top layer at the
+    wall is dragged into tension (p < 0); under the outlet's floor, a fraction of the top's
+    cells, its p_+ and viscosity collapse and the orifice's opening stalls there
+    (docs/decisions/orifice.md, "The free top's floor")."""
+
+    boundary: str
+    floor_hat: float
+    thickness: float
 
 
 @dataclass(frozen=True, slots=True)

@@ -38,6 +38,7 @@ from solver.conditions import (
 )
 from solver.coordinates import circle_factor
 from solver.pipe_reference import SectionReference
+from solver.regularization import FloorLayer
 
 
 @dataclass
@@ -63,6 +64,14 @@ class Scene:
         """Outflow openings the grains leave freely (``Opening.pressure_imposed``)."""
         return tuple(n for n in self.outflow
                      if getattr(self.boundary_conditions[n], "pressure_imposed", False))
+
+    @property
+    def free_tops(self) -> tuple[str, ...]:
+        """Inflow openings the grains enter freely: loaded by a normal stress alone, no
+        velocity held and no flow-rate multiplier (a silo's or hopper's top)."""
+        return tuple(n for n in self.inflow
+                     if isinstance(bc := self.boundary_conditions[n], Opening)
+                     and not bc.flow_rate_multiplier and not bc.zero_velocity_components)
 
 
 def grains(case: Case) -> Grains:
@@ -175,6 +184,26 @@ def outlet_pressure_floor(case: Case, scene: Scene) -> float:
     m = case.material
     outlet = case.solver.regularization.outlet_floor * m.rheology.phi_max * h / m.grain_diameter
     return max(floor, outlet)
+
+
+def free_top_floors(case: Case, scene: Scene) -> tuple[FloorLayer, ...]:
+    """The floor next to each free top: ``solver.regularization.top_floor`` times
+    rho_b |g| h_top, h_top the top's mean cell size, in a layer about h_top thick: the
+    outlet's rule (``outlet_pressure_floor``) on the top's own cells. The top's pressure
+    falls to its surcharge, and where a no-slip wall meets it unloaded the top layer at
+    the wall goes into tension; the outlet's floor, a fraction of the top's cells there,
+    lets the layer's viscosity collapse (``FloorLayer``). Only layers above the scene's
+    floor are kept."""
+    domain, m = scene.domain, case.material
+    kappa = case.solver.regularization.top_floor
+    floor = outlet_pressure_floor(case, scene)
+    layers = []
+    for name in scene.free_tops:
+        h = domain.length(name) / domain.num_facets(name)
+        floor_hat = kappa * m.rheology.phi_max * h / m.grain_diameter
+        if floor_hat > floor:
+            layers.append(FloorLayer(name, floor_hat, h))
+    return tuple(layers)
 
 
 def janssen_pressure(depth: np.ndarray, saturated: float, surcharge: float,

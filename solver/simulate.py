@@ -43,7 +43,7 @@ from solver.quantities import (
 )
 from solver.resources import check_resources
 from solver.runs import chute_reference
-from solver.scenes import Scene, build_scene, outlet_pressure_floor
+from solver.scenes import Scene, build_scene, free_top_floors, outlet_pressure_floor
 from solver.snes import IterationEvent, NewtonOptions
 
 OUTPUT_FIELDS = ("solid_fraction", "inertial_number", "shear_rate", "viscosity", "friction",
@@ -215,9 +215,10 @@ def _set_up(case: Case, comm: MPI.Comm, progress: Progress, say) -> _Run:
 
 def build_forms(case: Case, scene: Scene) -> GranularForms:
     """The forms of ``case`` on its scene, with the case's solver options and the scene's
-    pressure floor (``solver.scenes.outlet_pressure_floor``)."""
+    pressure floor (``solver.scenes.outlet_pressure_floor``, ``free_top_floors``)."""
     options = dataclasses.replace(FormOptions.from_solver(case.solver),
-                                  pressure_floor_hat=outlet_pressure_floor(case, scene))
+                                  pressure_floor_hat=outlet_pressure_floor(case, scene),
+                                  floor_layers=free_top_floors(case, scene))
     return build_problem(scene.domain, scene.grains, scene.boundary_conditions,
                          scene.flow_rate, options=options, axisymmetric=scene.axisymmetric)
 

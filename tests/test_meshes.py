@@ -131,6 +131,20 @@ def test_lengths_area_and_tags(kind, symmetry):
     assert np.all(cross > 0)
 
 
+@pytest.mark.mpi
+@pytest.mark.parametrize("symmetry", [True, False])
+def test_distance_to_a_boundary(symmetry):
+    """DomainMesh.distance against the silo's exact distances, at every vertex of every
+    rank: to the top y = H, H - y; to the orifice |y| = 0, |x| <= D/2, the distance to
+    that segment (the facets are gathered from all ranks, so 2 ranks agree with 1)."""
+    dm = build("silo", symmetry)
+    x = dm.mesh.geometry.x
+    assert np.allclose(dm.distance("top", x), SILO["height"] - x[:, 1], rtol=0, atol=1e-12)
+    beyond_edge = np.maximum(np.abs(x[:, 0]) - 0.5 * SILO["orifice_width"], 0.0)
+    assert np.allclose(dm.distance("orifice", x), np.hypot(beyond_edge, x[:, 1]),
+                       rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("kind", ["chute", "structured", "silo", "hopper"])
 def test_full_domain_is_mirror_symmetric(kind):
     full, half = build(kind, False), build(kind, True)

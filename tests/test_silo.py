@@ -171,6 +171,27 @@ def test_free_top_fed_at_rest(tmp_path):
     assert summary["mass_flow_in"] == pytest.approx(rho_b * volume_flux, rel=2e-3)
 
 
+def test_free_top_floor_at_a_no_slip_wall(tmp_path):
+    """An unloaded free top meeting no-slip walls: the layer at the wall goes into tension,
+    and the floor raised next to the top (``solver.regularization.top_floor``) keeps its
+    viscosity from collapsing. D = 40 d converges in one attempt (with ``top_floor: 0`` this
+    silo's opening stalls at the orifice stress 249 Pa, measured), mass in = out; and at
+    D = 20 d, which converges either way, the raised floor moves the rate by less than
+    1e-3 (2.0e-4 measured: it acts at the top, not at the orifice)."""
+    wide = silo_case(0.040, "no_slip", top={"surcharge": 0.0})
+    summary = run_case(wide, tmp_path / "wide")
+    assert summary["status"] == "converged" and summary["attempts"] == 1
+    assert summary["mass_balance_relative_error"] <= 1e-8
+    rates = {}
+    for top_floor in (1.0, 0.0):
+        regularization = wide.solver.regularization.model_dump(mode="json")
+        regularization["top_floor"] = top_floor
+        case = silo_case(0.020, "no_slip", top={"surcharge": 0.0},
+                         solver={"regularization": regularization})
+        rates[top_floor] = run_case(case, tmp_path / f"top_floor_{top_floor}")["mass_flow_rate"]
+    assert rates[1.0] == pytest.approx(rates[0.0], rel=1e-3)
+
+
 def test_outlet_floor_converges_and_its_bias_is_within_the_mesh_error(runs, tmp_path):
     """The floor at the outlet (solver.regularization.outlet_floor, kappa rho_b g h) is a
     discretisation choice that vanishes with h. Halving it from kappa = 0.25 to 0.125 moves
