@@ -81,8 +81,8 @@ class DomainMesh:
 
     def distance(self, name: str, points: np.ndarray) -> np.ndarray:
         """Distance from each of ``points`` (n x 2 or n x 3, this rank's) to boundary
-        ``name``: the nearest of its straight facets, gathered from every rank (a boundary
-        has few facets next to the domain's points)."""
+        ``name``, the nearest of its straight facets. Every rank gathers all of the
+        boundary's facets (a line of the mesh: few next to the points)."""
         fdim = self.mesh.topology.dim - 1
         f = self.facets(name)
         f = f[f < self.mesh.topology.index_map(fdim).size_local]

@@ -189,11 +189,8 @@ def outlet_pressure_floor(case: Case, scene: Scene) -> float:
 def free_top_floors(case: Case, scene: Scene) -> tuple[FloorLayer, ...]:
     """The floor next to each free top: ``solver.regularization.top_floor`` times
     rho_b |g| h_top, h_top the top's mean cell size, in a layer about h_top thick: the
-    outlet's rule (``outlet_pressure_floor``) on the top's own cells. The top's pressure
-    falls to its surcharge, and where a no-slip wall meets it unloaded the top layer at
-    the wall goes into tension; the outlet's floor, a fraction of the top's cells there,
-    lets the layer's viscosity collapse (``FloorLayer``). Only layers above the scene's
-    floor are kept."""
+    outlet's rule (``outlet_pressure_floor``) on the top's own cells, for the reason
+    ``FloorLayer`` gives. Only layers above the scene's floor are kept."""
     domain, m = scene.domain, case.material
     kappa = case.solver.regularization.top_floor
     floor = outlet_pressure_floor(case, scene)
