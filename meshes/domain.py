@@ -68,28 +68,30 @@ class DomainMesh:
         """Local indices (owned and ghost) of the facets of boundary ``name``."""
         return self.facet_tags.find(self.tag(name))
 
-    def length(self, name: str) -> float:
-        """Length of boundary ``name``, summed over ranks (straight facets; no JIT)."""
-        fdim = self.mesh.topology.dim - 1
-        f = self.facets(name)
-        f = f[f < self.mesh.topology.index_map(fdim).size_local]
-        x = self.mesh.geometry.x
-        nodes = dolfinx.mesh.entities_to_geometry(self.mesh, fdim, f)
-        lengths = np.linalg.norm(x[nodes[:, 1]] - x[nodes[:, 0]], axis=1)
-        local = float(lengths.sum()) if len(f) else 0.0
-        return self.comm.allreduce(local, op=MPI.SUM)
-
-    def distance(self, name: str, points: np.ndarray) -> np.ndarray:
-        """Distance from each of ``points`` (n x 2 or n x 3, this rank's) to boundary
-        ``name``, the nearest of its straight facets. Every rank gathers all of the
-        boundary's facets (a line of the mesh: few next to the points)."""
+    def _owned_segments(self, name: str) -> np.ndarray:
+        """End points (n x 2 x 2) of the straight facets of boundary ``name`` this rank owns."""
         fdim = self.mesh.topology.dim - 1
         f = self.facets(name)
         f = f[f < self.mesh.topology.index_map(fdim).size_local]
         nodes = dolfinx.mesh.entities_to_geometry(self.mesh, fdim, f)
         x = self.mesh.geometry.x[:, :2]
-        local = np.stack([x[nodes[:, 0]], x[nodes[:, 1]]], axis=1).reshape(-1, 2, 2)
-        segments = np.concatenate(self.comm.allgather(local))
+        return np.stack([x[nodes[:, 0]], x[nodes[:, 1]]], axis=1).reshape(-1, 2, 2)
+
+    def length(self, name: str) -> float:
+        """Length of boundary ``name``, summed over ranks (straight facets; no JIT)."""
+        segments = self._owned_segments(name)
+        local = float(np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1).sum())
+        return self.comm.allreduce(local, op=MPI.SUM)
+
+    def mean_facet_length(self, name: str) -> float:
+        """Mean cell size along boundary ``name``: its length over its number of facets."""
+        return self.length(name) / self.num_facets(name)
+
+    def distance(self, name: str, points: np.ndarray) -> np.ndarray:
+        """Distance from each of ``points`` (n x 2 or n x 3, this rank's) to boundary
+        ``name``, the nearest of its straight facets. Every rank gathers all of the
+        boundary's facets (a line of the mesh: few next to the points)."""
+        segments = np.concatenate(self.comm.allgather(self._owned_segments(name)))
         a, ab = segments[:, 0], segments[:, 1] - segments[:, 0]
         distances = np.empty(len(points))
         for start in range(0, len(points), 4096):      # bounded memory on fine meshes

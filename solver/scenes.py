@@ -179,28 +179,30 @@ def outlet_pressure_floor(case: Case, scene: Scene) -> float:
     floor = case.solver.regularization.pressure_floor
     if not scene.free_outlets:
         return floor
-    domain = scene.domain
-    h = max(domain.length(n) / domain.num_facets(n) for n in scene.free_outlets)
-    m = case.material
-    outlet = case.solver.regularization.outlet_floor * m.rheology.phi_max * h / m.grain_diameter
-    return max(floor, outlet)
+    h = max(scene.domain.mean_facet_length(n) for n in scene.free_outlets)
+    return max(floor, _cell_floor(case, case.solver.regularization.outlet_floor, h))
 
 
-def free_top_floors(case: Case, scene: Scene) -> tuple[FloorLayer, ...]:
+def free_top_floors(case: Case, scene: Scene, scene_floor: float) -> tuple[FloorLayer, ...]:
     """The floor next to each free top: ``solver.regularization.top_floor`` times
     rho_b |g| h_top, h_top the top's mean cell size, in a layer about h_top thick: the
     outlet's rule (``outlet_pressure_floor``) on the top's own cells, for the reason
-    ``FloorLayer`` gives. Only layers above the scene's floor are kept."""
-    domain, m = scene.domain, case.material
+    ``FloorLayer`` gives. Only layers above ``scene_floor`` (the scene's own floor
+    [rho_p |g| d]) are kept."""
     kappa = case.solver.regularization.top_floor
-    floor = outlet_pressure_floor(case, scene)
     layers = []
     for name in scene.free_tops:
-        h = domain.length(name) / domain.num_facets(name)
-        floor_hat = kappa * m.rheology.phi_max * h / m.grain_diameter
-        if floor_hat > floor:
+        h = scene.domain.mean_facet_length(name)
+        if (floor_hat := _cell_floor(case, kappa, h)) > scene_floor:
             layers.append(FloorLayer(name, floor_hat, h))
     return tuple(layers)
+
+
+def _cell_floor(case: Case, kappa: float, h: float) -> float:
+    """kappa rho_b |g| h, the pressure over a cell of size h, in units of rho_p |g| d
+    (rho_b = rho_p phi_max): kappa phi_max h / d."""
+    m = case.material
+    return kappa * m.rheology.phi_max * h / m.grain_diameter
 
 
 def janssen_pressure(depth: np.ndarray, saturated: float, surcharge: float,

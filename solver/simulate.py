@@ -216,9 +216,9 @@ def _set_up(case: Case, comm: MPI.Comm, progress: Progress, say) -> _Run:
 def build_forms(case: Case, scene: Scene) -> GranularForms:
     """The forms of ``case`` on its scene, with the case's solver options and the scene's
     pressure floor (``solver.scenes.outlet_pressure_floor``, ``free_top_floors``)."""
-    options = dataclasses.replace(FormOptions.from_solver(case.solver),
-                                  pressure_floor_hat=outlet_pressure_floor(case, scene),
-                                  floor_layers=free_top_floors(case, scene))
+    floor = outlet_pressure_floor(case, scene)
+    options = dataclasses.replace(FormOptions.from_solver(case.solver), pressure_floor_hat=floor,
+                                  floor_layers=free_top_floors(case, scene, floor))
     return build_problem(scene.domain, scene.grains, scene.boundary_conditions,
                          scene.flow_rate, options=options, axisymmetric=scene.axisymmetric)
 
