@@ -122,6 +122,7 @@ class FormOptions:
     pressure_stabilization: float
     inertial_number_cap: float
     linearization: str             # "primal" | "primal_dual" (``DualStress``)
+    shear_rate_resolution: float   # kappa_h of the shear rate's cell term
     floor_layers: tuple[FloorLayer, ...] = ()   # the floor raised next to free tops
 
     @classmethod
@@ -135,7 +136,8 @@ class FormOptions:
                    pressure_floor_hat=r.pressure_floor,
                    pressure_stabilization=s.pressure_stabilization,
                    inertial_number_cap=r.inertial_number_cap,
-                   linearization=s.newton.linearization)
+                   linearization=s.newton.linearization,
+                   shear_rate_resolution=r.shear_rate_resolution)
 
 
 @dataclass
@@ -265,7 +267,8 @@ class _Terms:
         self.ds = measure(ufl.Measure("ds", domain=self.mesh, subdomain_data=self.facet_tags,
                                       metadata=metadata))
         self.dS = measure(ufl.Measure("dS", domain=self.mesh, metadata=metadata), "+")
-        self.fields = _constitutive_fields(self.law, self.coordinates, self.u, self.p)
+        self.fields = _constitutive_fields(self.law, self.coordinates, self.u, self.p,
+                                           self.resolution)
 
     @property
     def u(self) -> fem.Function:
@@ -274,6 +277,11 @@ class _Terms:
     @property
     def p(self) -> fem.Function:
         return self.unknowns[1]
+
+    @property
+    def resolution(self) -> Any:
+        """kappa_h h: the length of the shear rate's cell term (``_resolved_shear_rate``)."""
+        return self.c["shear_rate_resolution"] * ufl.CellDiameter(self.mesh)
 
     @property
     def n(self) -> ufl.FacetNormal:
@@ -292,13 +300,33 @@ class _Terms:
         return -self.p * identity + f["floored_pressure"] * f["friction"] * self.direction
 
 
-def _constitutive_fields(law: RegularisedLaw, coordinates: Coordinates, u: Any, p: Any
-                         ) -> dict[str, Any]:
+def _resolved_shear_rate(law: RegularisedLaw, coordinates: Coordinates, w: Any,
+                         resolution: Any) -> Any:
+    """|gamma_dot|_eps with the cell term: sqrt(2 D:D + (kappa_h h)^2 2 grad D : grad D
+    + eps^2), ``resolution`` = kappa_h h.
+
+    Why: where the creeping zone meets the flow, |gamma_dot| crosses zero inside cells
+    (D(u) is linear in a P2 cell) and eta = p_+ G / |gamma_dot|_eps peaks there over a
+    width eps / |grad gamma_dot|; once eps falls below about h |grad gamma_dot| the
+    quadrature no longer resolves that peak, the discrete residual turns rough in u and
+    the eps walk stalls (the finer the mesh, the lower the eps it reaches). The cell term
+    bounds the rate from below by about kappa_h h |grad gamma_dot| in each cell, so eta
+    varies by a bounded factor inside any cell; where the flow is smooth it changes
+    |gamma_dot|^2 by O(h^2) (docs/decisions/shear-rate-resolution.md)."""
+    D = coordinates.strain_rate(w)
+    grad_D = ufl.grad(D)
+    return law.shear_rate(2 * ufl.inner(D, D)
+                          + resolution * resolution * 2 * ufl.inner(grad_D, grad_D))
+
+
+def _constitutive_fields(law: RegularisedLaw, coordinates: Coordinates, u: Any, p: Any,
+                         resolution: Any) -> dict[str, Any]:
     """The law at (u, p): eqs. (EoS), (eta2), (hyps) regularised (solver.regularization);
-    D(u) with the hoop rate in (r, z) (``solver.coordinates``)."""
+    D(u) with the hoop rate in (r, z) (``solver.coordinates``); ``resolution``: kappa_h h
+    of the cell term (``_resolved_shear_rate``)."""
     D = coordinates.strain_rate(u)
     shear_rate_squared = 2 * ufl.inner(D, D)
-    shear_rate_eps = law.shear_rate(shear_rate_squared)
+    shear_rate_eps = _resolved_shear_rate(law, coordinates, u, resolution)
     pressure = ufl.variable(p)
     p_plus = law.floored_pressure(pressure)
     phi = law.solid_fraction(shear_rate_eps, p_plus)
@@ -327,6 +355,7 @@ def _constants(mesh: dolfinx.mesh.Mesh, grains: Grains, options: FormOptions
                   inertia=1.0 if options.inertia else 0.0,
                   pressure_stabilization=options.pressure_stabilization,
                   inertial_number_cap=options.inertial_number_cap,
+                  shear_rate_resolution=options.shear_rate_resolution,
                   equal_order_stabilization=options.equal_order_stabilization)
     return {name: _constant(mesh, value) for name, value in values.items()}
 
@@ -652,12 +681,9 @@ def _primal_dual(t: _Terms, total: ufl.Form, momentum_scale: Any
                  ) -> tuple[DualStress, list[list[ufl.Form | None]]]:
     """The dual stress direction and the Jacobian of ``total`` with the bulk momentum's S
     linearised by it (``solver.dual``); the boundary terms keep the primal S."""
-    strain_rate = t.coordinates.strain_rate
-
     def rate(w: Any) -> Any:
-        D = strain_rate(w)
-        return t.law.shear_rate(2 * ufl.inner(D, D))
-    dual = DualStress(t.u, strain_rate, rate, t.options.quadrature_degree)
+        return _resolved_shear_rate(t.law, t.coordinates, w, t.resolution)
+    dual = DualStress(t.u, t.coordinates.strain_rate, rate, t.options.quadrature_degree)
     primal = momentum_scale * _momentum(t)
     t.direction = dual.direction(t.u)
     total_pd = total - primal + momentum_scale * _momentum(t)

@@ -198,6 +198,17 @@ def free_top_floors(case: Case, scene: Scene, scene_floor: float) -> tuple[Floor
     return tuple(layers)
 
 
+def shear_rate_resolution(case: Case, scene: Scene) -> float:
+    """kappa_h of the shear rate's cell term (``solver.forms._resolved_shear_rate``):
+    ``solver.regularization.shear_rate_resolution`` in a scene with a free outlet, 0
+    elsewhere. A free-outlet scene (silo, hopper, .msh) walks eps down from a guess at
+    rest through its creeping zones, whose edges the term keeps resolved; a chute starts
+    from its 1D solution at the final eps, where the term would only add its O(h)
+    smoothing of the plug's edge (5e-3 of the velocity of a vertical chute at W = 50 d,
+    against 1e-5 without; docs/decisions/shear-rate-resolution.md)."""
+    return case.solver.regularization.shear_rate_resolution if scene.free_outlets else 0.0
+
+
 def _cell_floor(case: Case, kappa: float, h: float) -> float:
     """kappa rho_b |g| h, the pressure over a cell of size h, in units of rho_p |g| d
     (rho_b = rho_p phi_max): kappa phi_max h / d."""

@@ -43,7 +43,13 @@ from solver.quantities import (
 )
 from solver.resources import check_resources
 from solver.runs import chute_reference
-from solver.scenes import Scene, build_scene, free_top_floors, outlet_pressure_floor
+from solver.scenes import (
+    Scene,
+    build_scene,
+    free_top_floors,
+    outlet_pressure_floor,
+    shear_rate_resolution,
+)
 from solver.snes import IterationEvent, NewtonOptions
 
 OUTPUT_FIELDS = ("solid_fraction", "inertial_number", "shear_rate", "viscosity", "friction",
@@ -214,11 +220,13 @@ def _set_up(case: Case, comm: MPI.Comm, progress: Progress, say) -> _Run:
 
 
 def build_forms(case: Case, scene: Scene) -> GranularForms:
-    """The forms of ``case`` on its scene, with the case's solver options and the scene's
-    pressure floor (``solver.scenes.outlet_pressure_floor``, ``free_top_floors``)."""
+    """The forms of ``case`` on its scene, with the case's solver options, the scene's
+    pressure floor (``solver.scenes.outlet_pressure_floor``, ``free_top_floors``) and its
+    shear rate's cell term (``shear_rate_resolution``)."""
     floor = outlet_pressure_floor(case, scene)
     options = dataclasses.replace(FormOptions.from_solver(case.solver), pressure_floor_hat=floor,
-                                  floor_layers=free_top_floors(case, scene, floor))
+                                  floor_layers=free_top_floors(case, scene, floor),
+                                  shear_rate_resolution=shear_rate_resolution(case, scene))
     return build_problem(scene.domain, scene.grains, scene.boundary_conditions,
                          scene.flow_rate, options=options, axisymmetric=scene.axisymmetric)
 

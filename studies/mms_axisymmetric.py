@@ -40,7 +40,8 @@ import mms_axisymmetric as ma  # noqa: E402
 
 COMM = MPI.COMM_WORLD
 OPTIONS = dataclasses.replace(gf.FormOptions.from_solver(SolverOptions()), eps_hat=1e-3,
-                              eps_u_hat=1e-3, inertia=True, pressure_stabilization=0.0)
+                              eps_u_hat=1e-3, inertia=True, pressure_stabilization=0.0,
+                              shear_rate_resolution=0.0)
 NITSCHE = dataclasses.replace(OPTIONS, friction_threshold="nitsche")
 NEWTON = dataclasses.replace(NewtonOptions.from_solver(SolverOptions()), max_iterations=30)
 RZ = ma.ManufacturedRZ()

@@ -48,7 +48,7 @@ SOLUTION = mms.Manufactured()
 REFINEMENTS = (8, 16, 32, 64)          # cells per side: h = L/8 ... L/64
 OPTIONS = dataclasses.replace(    # the forms' Galerkin mass equation: no pressure stabilisation
     gf.FormOptions.from_solver(SolverOptions()), eps_hat=1e-3, eps_u_hat=1e-3, inertia=True,
-    pressure_stabilization=0.0)
+    pressure_stabilization=0.0, shear_rate_resolution=0.0)   # and the model's own |gamma_dot|
 WALL_ANGLE_DEG = 30.0                  # inclination of the Coulomb wall
 FRICTION_ANGLE_DEG = 25.0
 TOLERANCE = 0.15
@@ -131,6 +131,22 @@ def test_taylor_hood_rates(bulk_records):
             assert abs(rate - order) < TOLERANCE, (key, mms.rates(bulk_records, key))
     assert bulk_records[-1].errors["u_L2"] < 1e-6
     assert all(r.iterations <= 8 for r in bulk_records)
+
+
+def test_shear_rate_cell_term_is_consistent(bulk_records):
+    """The cell term of free-outlet scenes (solver.regularization.shear_rate_resolution,
+    default kappa_h) changes |gamma_dot|^2 by O(h^2) where the flow is smooth: with it the
+    velocity still converges to the exact solution, at second order at least, and its
+    error stays within a few times the Taylor-Hood error of the model itself."""
+    kappa = SolverOptions().regularization.shear_rate_resolution
+    assert kappa > 0
+    records = study(BULK, 0.0, refinements=REFINEMENTS[:3],
+                    options=dataclasses.replace(OPTIONS, shear_rate_resolution=kappa))[""]
+    report(f"MMS bulk with the shear rate's cell term, kappa_h = {kappa:g}", records)
+    for rate in last_rates(records, "u_L2"):
+        assert rate > 2.0 - TOLERANCE, mms.rates(records, "u_L2")
+    for with_term, without in zip(records, bulk_records, strict=False):
+        assert with_term.errors["u_L2"] < 4 * without.errors["u_L2"]     # measured 1.8
 
 
 # -- 2. Coulomb slip on an inclined wall (Nitsche) -----------------------------------------

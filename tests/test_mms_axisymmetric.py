@@ -36,7 +36,7 @@ SOLUTION = ma.ManufacturedRZ()
 MESHES = (16, 32)                  # cells along the height: h = L/16, L/32
 OPTIONS = dataclasses.replace(     # Galerkin mass equation, as tests/test_mms.py
     gf.FormOptions.from_solver(SolverOptions()), eps_hat=1e-3, eps_u_hat=1e-3, inertia=True,
-    pressure_stabilization=0.0)
+    pressure_stabilization=0.0, shear_rate_resolution=0.0)
 NITSCHE = dataclasses.replace(OPTIONS, friction_threshold="nitsche")
 NEWTON = dataclasses.replace(NewtonOptions.from_solver(SolverOptions()), max_iterations=30)
 TOLERANCE = 0.15
