@@ -90,7 +90,7 @@ def test_mass_balance(matrix):
 def test_the_walls_hardly_matter_far_from_the_orifice(matrix):
     """W = 100 d >> D: the discharge does not feel whether the side walls and the floor hold
     the grains (no-slip) or let them slide (Coulomb, 25 deg), as Beverloo's law has it
-    (within 0.3 % measured at D = 20 d)."""
+    (1.1 % apart measured at D = 20 d)."""
     for width in WIDTHS:
         noslip = matrix[width, "no_slip"][1]["mass_flow_rate"]
         coulomb = matrix[width, "coulomb"][1]["mass_flow_rate"]
@@ -99,9 +99,9 @@ def test_the_walls_hardly_matter_far_from_the_orifice(matrix):
 
 
 def test_beverloo(runs):
-    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.288, k = 1.00 measured), and the free
-    exponent n of W = A (D - k d)^n (A, k, n fitted) is within 0.2 of 1.5 (1.588 measured;
-    the pure log-log slope, 1.62, is printed only: the k d shift steepens it)."""
+    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.329, k = 1.07 measured), and the free
+    exponent n of W = A (D - k d)^n (A, k, n fitted) is within 0.2 of 1.5 (1.457 measured;
+    the pure log-log slope, 1.63, is printed only: the k d shift steepens it)."""
     case = next(iter(runs.values()))[0]
     rho_b = case.material.grain_density * case.material.rheology.phi_max
     g, d = case.gravity_magnitude, case.material.grain_diameter
@@ -175,7 +175,7 @@ def test_free_top_floor_at_a_no_slip_wall(tmp_path):
     """An unloaded free top meeting no-slip walls: the layer at the wall goes into tension,
     and the floor raised next to the top (``solver.regularization.top_floor``) keeps its
     viscosity from collapsing. D = 40 d converges in one attempt (with ``top_floor: 0`` this
-    silo's opening stalls at the orifice stress 249 Pa, measured), mass in = out; and at
+    silo's opening stalls at the orifice stress 317.5 Pa, measured), mass in = out; and at
     D = 20 d, which converges either way, the raised floor moves the rate by less than
     1e-3 (2.0e-4 measured: it acts at the top, not at the orifice)."""
     wide = silo_case(0.040, "no_slip", top={"surcharge": 0.0})
@@ -195,9 +195,9 @@ def test_free_top_floor_at_a_no_slip_wall(tmp_path):
 def test_outlet_floor_converges_and_its_bias_is_within_the_mesh_error(runs, tmp_path):
     """The floor at the outlet (solver.regularization.outlet_floor, kappa rho_b g h) is a
     discretisation choice that vanishes with h. Halving it from kappa = 0.25 to 0.125 moves
-    the rate by at most 0.3 % (-0.19 % measured); the default kappa = 1, kept for the
+    the rate by at most 0.3 % (-0.17 % measured); the default kappa = 1, kept for the
     opening's robustness, sits above that limit by less than the mesh part of the error
-    estimate (D = 20 d: 16.496, 16.196, 16.130, 16.100 at kappa = 1, 0.5, 0.25, 0.125,
+    estimate (D = 20 d: 16.246, 16.110, 16.082 at kappa = 1, 0.25, 0.125, mesh part 4.3,
     measured; docs/decisions/orifice.md)."""
     rates, estimates = {}, {}
     for kappa in (0.25, 0.125):
@@ -214,11 +214,34 @@ def test_outlet_floor_converges_and_its_bias_is_within_the_mesh_error(runs, tmp_
     assert abs(default - rates[0.125]) <= estimates[0.125]["mesh"]
 
 
-def test_error_estimate_brackets_a_finer_run(tmp_path):
+@pytest.fixture(scope="module")
+def estimated(tmp_path_factory) -> dict:
+    """D = 20 d, Coulomb walls, with its error estimate."""
+    case = silo_case(0.020, solver={"error_estimate": True})
+    return run_case(case, tmp_path_factory.mktemp("estimated"))
+
+
+def test_shear_rate_cell_term_bias_is_within_the_mesh_error(estimated, tmp_path):
+    """The shear rate's cell term (solver.regularization.shear_rate_resolution, kappa_h h)
+    is a discretisation choice that vanishes with h: the rate without it differs from the
+    rate with it by less than a tenth of the mesh part of the error estimate (D = 20 d:
+    16.495 without, 16.246 with, mesh part 3.91, measured; the case mesh, twice as fine:
+    -0.30 %, sqrt(2) finer still: -0.16 %; docs/decisions/shear-rate-resolution.md)."""
+    regularization = silo_case(0.020).solver.regularization.model_dump(mode="json")
+    regularization["shear_rate_resolution"] = 0.0
+    without = run_case(silo_case(0.020, solver={"regularization": regularization}), tmp_path)
+    assert without["status"] == "converged"
+    print(f"rate {estimated['mass_flow_rate']:.6g} with the term, "
+          f"{without['mass_flow_rate']:.6g} without; mesh part of the estimate "
+          f"{estimated['error_estimate']['mesh']:.3g}")
+    assert abs(estimated["mass_flow_rate"] - without["mass_flow_rate"]) \
+        <= 0.1 * estimated["error_estimate"]["mesh"]
+
+
+def test_error_estimate_brackets_a_finer_run(estimated, tmp_path):
     """mass_flow_rate_error_estimate (the mesh pair h, 2h and the regularisation) covers
     the change to a run on a mesh sqrt(2) finer (D = 20 d)."""
-    case = silo_case(0.020, solver={"error_estimate": True})
-    summary = run_case(case, tmp_path / "case")
+    summary = estimated
     finer = silo_case(0.020, mesh={"cell_size": 1.0e-2 / 2**0.5,
                                    "wall_cell_size": 1.25e-3 / 2**0.5})
     fine_rate = run_case(finer, tmp_path / "finer")["mass_flow_rate"]
@@ -232,9 +255,9 @@ def test_error_estimate_brackets_a_finer_run(tmp_path):
 def test_sweep_on_two_ranks(runs, tmp_path):
     """`mpirun -n 2 granflow sweep --set top.surcharge=50,100` on the D = 20 d silo: one CSV
     row per run; the first (from the case's own guess) gives the serial run's rate, the
-    second starts from the first's solution (44 Newton iterations against 183 cold,
+    second starts from the first's solution (18 Newton iterations against 142 cold,
     measured); the discharge does not feel the doubled surcharge (Beverloo: the rate does
-    not depend on the load above the orifice; 15.8835 -> 15.8811 kg/(m s) measured).
+    not depend on the load above the orifice; 16.2463 -> 16.2502 kg/(m s) measured).
     ~55 s at load average 4 (two runs on two ranks)."""
     case = runs[0.020][0]
     case_file = tmp_path / "silo.yaml"
@@ -263,7 +286,7 @@ def test_case_files_converge_and_the_hopper_discharges_faster(tmp_path):
     """cases/silo_flat.yaml and cases/hopper.yaml, as they are (no VTK): both converge from
     their defaults, conserve mass, keep their orifice traction free, and the hopper (walls
     converging at 30 deg onto the same 20 mm outlet, same bin and fill) discharges faster
-    than the flat silo (18.40 against 15.86 kg/(m s) measured; ~40 s each)."""
+    than the flat silo (18.69 against 16.33 kg/(m s) measured; ~40 s each)."""
     rates = {}
     for name in ("silo_flat", "hopper"):
         data = load_case(ROOT / "cases" / f"{name}.yaml").model_dump(mode="json")
