@@ -157,8 +157,9 @@ def test_free_top_fed_at_rest(tmp_path):
     volume flux through the top times rho_p phi_max, the volume flux integrated here from
     the velocity profile along the top (trapezoid rule on 201 points), not from the forms
     (docs/decisions/orifice.md, "The free top's inflow density"). With the state's own
-    density at the top (`interior`) this silo's opening stalls (at the orifice stress
-    198 Pa, measured)."""
+    density at the top (`interior`) this silo's opening stalled at the orifice stress
+    198 Pa before the shear rate's cell term (session 9; with it, it converges in 129
+    iterations: measured)."""
     top_line = {"name": "top", "start": [0.0, 0.1], "end": [0.05, 0.1], "points": 201}
     case = silo_case(0.040, "coulomb", top={"surcharge": 0.0},
                      output={"profiles": [top_line]})
