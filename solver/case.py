@@ -307,11 +307,13 @@ class Regularization(_Strict):
         "its layer at the wall goes into tension; 0: no raised floor "
         "(docs/decisions/orifice.md, \"The free top's floor\")")
     shear_rate_resolution: Annotated[float, Field(ge=0)] = _field(
-        0.125, "scenes with a free outlet (silo, hopper, .msh): kappa_h of the cell term in "
+        0.0, "scenes with a free outlet (silo, hopper, .msh): kappa_h of the cell term in "
         "|gamma_dot|_eps^2 = 2 D:D + (kappa_h h)^2 2 grad D : grad D + eps^2, h the cell's "
         "diameter: it keeps the viscosity's peak where the shear rate crosses zero inside a "
         "cell (the edge of a creeping zone) resolved as eps falls, and changes a smooth "
-        "flow's |gamma_dot|^2 by O(h^2); 0: off; chutes never use it "
+        "flow's |gamma_dot|^2 by O(h^2); 0.125 converges eps walks that fail near eps_hat "
+        "1e-3 at a stagnant zone's edge; 0 (off): the default, as over the whole silo matrix "
+        "it tips as many cells at the opening's end; chutes never use it "
         "(docs/decisions/shear-rate-resolution.md)")
     inertial_number_cap: Positive = _field(
         1.5, "I_max of the smooth cap I / (1 + (I/I_max)^8)^(1/8) on the inertial number fed to "

@@ -134,12 +134,11 @@ def test_taylor_hood_rates(bulk_records):
 
 
 def test_shear_rate_cell_term_is_consistent(bulk_records):
-    """The cell term of free-outlet scenes (solver.regularization.shear_rate_resolution,
-    default kappa_h) changes |gamma_dot|^2 by O(h^2) where the flow is smooth: with it the
+    """The shear rate's cell term (solver.regularization.shear_rate_resolution, here
+    kappa_h = 0.125) changes |gamma_dot|^2 by O(h^2) where the flow is smooth: with it the
     velocity still converges to the exact solution, at second order at least, and its
     error stays within a few times the Taylor-Hood error of the model itself."""
-    kappa = SolverOptions().regularization.shear_rate_resolution
-    assert kappa > 0
+    kappa = 0.125
     records = study(BULK, 0.0, refinements=REFINEMENTS[:3],
                     options=dataclasses.replace(OPTIONS, shear_rate_resolution=kappa))[""]
     report(f"MMS bulk with the shear rate's cell term, kappa_h = {kappa:g}", records)

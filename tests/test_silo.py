@@ -90,7 +90,7 @@ def test_mass_balance(matrix):
 def test_the_walls_hardly_matter_far_from_the_orifice(matrix):
     """W = 100 d >> D: the discharge does not feel whether the side walls and the floor hold
     the grains (no-slip) or let them slide (Coulomb, 25 deg), as Beverloo's law has it
-    (1.1 % apart measured at D = 20 d)."""
+    (within 0.3 % measured at D = 20 d)."""
     for width in WIDTHS:
         noslip = matrix[width, "no_slip"][1]["mass_flow_rate"]
         coulomb = matrix[width, "coulomb"][1]["mass_flow_rate"]
@@ -99,9 +99,9 @@ def test_the_walls_hardly_matter_far_from_the_orifice(matrix):
 
 
 def test_beverloo(runs):
-    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.329, k = 1.07 measured), and the free
-    exponent n of W = A (D - k d)^n (A, k, n fitted) is within 0.2 of 1.5 (1.457 measured;
-    the pure log-log slope, 1.63, is printed only: the k d shift steepens it)."""
+    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.288, k = 1.00 measured), and the free
+    exponent n of W = A (D - k d)^n (A, k, n fitted) is within 0.2 of 1.5 (1.588 measured;
+    the pure log-log slope, 1.62, is printed only: the k d shift steepens it)."""
     case = next(iter(runs.values()))[0]
     rho_b = case.material.grain_density * case.material.rheology.phi_max
     g, d = case.gravity_magnitude, case.material.grain_diameter
@@ -157,9 +157,8 @@ def test_free_top_fed_at_rest(tmp_path):
     volume flux through the top times rho_p phi_max, the volume flux integrated here from
     the velocity profile along the top (trapezoid rule on 201 points), not from the forms
     (docs/decisions/orifice.md, "The free top's inflow density"). With the state's own
-    density at the top (`interior`) this silo's opening stalled at the orifice stress
-    198 Pa before the shear rate's cell term (session 9; with it, it converges in 129
-    iterations: measured)."""
+    density at the top (`interior`) this silo's opening stalls (at the orifice stress
+    198 Pa, measured)."""
     top_line = {"name": "top", "start": [0.0, 0.1], "end": [0.05, 0.1], "points": 201}
     case = silo_case(0.040, "coulomb", top={"surcharge": 0.0},
                      output={"profiles": [top_line]})
@@ -176,7 +175,7 @@ def test_free_top_floor_at_a_no_slip_wall(tmp_path):
     """An unloaded free top meeting no-slip walls: the layer at the wall goes into tension,
     and the floor raised next to the top (``solver.regularization.top_floor``) keeps its
     viscosity from collapsing. D = 40 d converges in one attempt (with ``top_floor: 0`` this
-    silo's opening stalls at the orifice stress 317.5 Pa, measured), mass in = out; and at
+    silo's opening stalls at the orifice stress 249 Pa, measured), mass in = out; and at
     D = 20 d, which converges either way, the raised floor moves the rate by less than
     1e-3 (2.0e-4 measured: it acts at the top, not at the orifice)."""
     wide = silo_case(0.040, "no_slip", top={"surcharge": 0.0})
@@ -196,9 +195,9 @@ def test_free_top_floor_at_a_no_slip_wall(tmp_path):
 def test_outlet_floor_converges_and_its_bias_is_within_the_mesh_error(runs, tmp_path):
     """The floor at the outlet (solver.regularization.outlet_floor, kappa rho_b g h) is a
     discretisation choice that vanishes with h. Halving it from kappa = 0.25 to 0.125 moves
-    the rate by at most 0.3 % (-0.17 % measured); the default kappa = 1, kept for the
+    the rate by at most 0.3 % (-0.19 % measured); the default kappa = 1, kept for the
     opening's robustness, sits above that limit by less than the mesh part of the error
-    estimate (D = 20 d: 16.246, 16.110, 16.082 at kappa = 1, 0.25, 0.125, mesh part 4.3,
+    estimate (D = 20 d: 16.496, 16.196, 16.130, 16.100 at kappa = 1, 0.5, 0.25, 0.125,
     measured; docs/decisions/orifice.md)."""
     rates, estimates = {}, {}
     for kappa in (0.25, 0.125):
@@ -223,19 +222,20 @@ def estimated(tmp_path_factory) -> dict:
 
 
 def test_shear_rate_cell_term_bias_is_within_the_mesh_error(estimated, tmp_path):
-    """The shear rate's cell term (solver.regularization.shear_rate_resolution, kappa_h h)
-    is a discretisation choice that vanishes with h: the rate without it differs from the
-    rate with it by less than a tenth of the mesh part of the error estimate (D = 20 d:
-    16.495 without, 16.246 with, mesh part 3.91, measured; the case mesh, twice as fine:
-    -0.30 %, sqrt(2) finer still: -0.16 %; docs/decisions/shear-rate-resolution.md)."""
+    """The shear rate's cell term (solver.regularization.shear_rate_resolution: kappa_h, off
+    by default) is a discretisation choice that vanishes with h: at kappa_h = 0.125 the rate
+    differs from the rate without it by less than a tenth of the mesh part of the error
+    estimate (D = 20 d: 16.495 without, 16.246 with, mesh part 3.9, measured; the case
+    mesh, twice as fine: -0.30 %, sqrt(2) finer still: -0.16 %;
+    docs/decisions/shear-rate-resolution.md)."""
     regularization = silo_case(0.020).solver.regularization.model_dump(mode="json")
-    regularization["shear_rate_resolution"] = 0.0
-    without = run_case(silo_case(0.020, solver={"regularization": regularization}), tmp_path)
-    assert without["status"] == "converged"
-    print(f"rate {estimated['mass_flow_rate']:.6g} with the term, "
-          f"{without['mass_flow_rate']:.6g} without; mesh part of the estimate "
+    regularization["shear_rate_resolution"] = 0.125
+    with_term = run_case(silo_case(0.020, solver={"regularization": regularization}), tmp_path)
+    assert with_term["status"] == "converged" and with_term["attempts"] == 1
+    print(f"rate {estimated['mass_flow_rate']:.6g} without the term, "
+          f"{with_term['mass_flow_rate']:.6g} with it; mesh part of the estimate "
           f"{estimated['error_estimate']['mesh']:.3g}")
-    assert abs(estimated["mass_flow_rate"] - without["mass_flow_rate"]) \
+    assert abs(estimated["mass_flow_rate"] - with_term["mass_flow_rate"]) \
         <= 0.1 * estimated["error_estimate"]["mesh"]
 
 
@@ -256,9 +256,9 @@ def test_error_estimate_brackets_a_finer_run(estimated, tmp_path):
 def test_sweep_on_two_ranks(runs, tmp_path):
     """`mpirun -n 2 granflow sweep --set top.surcharge=50,100` on the D = 20 d silo: one CSV
     row per run; the first (from the case's own guess) gives the serial run's rate, the
-    second starts from the first's solution (18 Newton iterations against 142 cold,
+    second starts from the first's solution (44 Newton iterations against 183 cold,
     measured); the discharge does not feel the doubled surcharge (Beverloo: the rate does
-    not depend on the load above the orifice; 16.2463 -> 16.2502 kg/(m s) measured).
+    not depend on the load above the orifice; 15.8835 -> 15.8811 kg/(m s) measured).
     ~55 s at load average 4 (two runs on two ranks)."""
     case = runs[0.020][0]
     case_file = tmp_path / "silo.yaml"
@@ -287,7 +287,7 @@ def test_case_files_converge_and_the_hopper_discharges_faster(tmp_path):
     """cases/silo_flat.yaml and cases/hopper.yaml, as they are (no VTK): both converge from
     their defaults, conserve mass, keep their orifice traction free, and the hopper (walls
     converging at 30 deg onto the same 20 mm outlet, same bin and fill) discharges faster
-    than the flat silo (18.69 against 16.33 kg/(m s) measured; ~40 s each)."""
+    than the flat silo (18.40 against 15.86 kg/(m s) measured; ~40 s each)."""
     rates = {}
     for name in ("silo_flat", "hopper"):
         data = load_case(ROOT / "cases" / f"{name}.yaml").model_dump(mode="json")

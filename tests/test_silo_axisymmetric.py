@@ -6,7 +6,7 @@ Three round orifices D = 10, 15, 20 d on the coarse mesh of tests/test_silo.py (
 bulk cells, 1.25 mm along wall, floor and orifice), fill height H = 0.1 m. The free
 exponent n of W = A (D - k d)^n (A, k, n fitted, exact through 3 points) is the test: a
 planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. Measured:
-W = 0.02637, 0.07807, 0.16878 kg/s, n = 2.69 (k = -0.05); with n = 5/2, C = 0.709, k = 0.90.
+W = 0.02655, 0.07847, 0.16943 kg/s, n = 2.68 (k = -0.05); with n = 5/2, C = 0.710, k = 0.88.
 """
 
 from __future__ import annotations
@@ -78,14 +78,16 @@ def test_beverloo_exponent(runs):
     assert abs(free.n - 2.5) <= 0.3
 
 
-def test_creeping_zone_edge_at_one_and_a_half_diameters(tmp_path):
-    """The case's round silo on its own mesh filled to H = 1.5 W: its eps walk passes the
+def test_shear_rate_cell_term_at_a_creeping_zone_edge(tmp_path):
+    """The case's round silo on its own mesh filled to H = 1.5 W, with the shear rate's cell
+    term (``solver.regularization.shear_rate_resolution: 0.125``): its eps walk passes the
     edge of the stagnant zone, where the shear rate crosses zero inside cells, in one
-    attempt, mass in = out. Without the shear rate's cell term
-    (``solver.regularization.shear_rate_resolution: 0``) this walk fails at eps_hat 7.5e-4
-    with its largest residuals at that edge (measured, docs/decisions/shear-rate-resolution.md)."""
+    attempt, mass in = out. Without the term (the default) this walk fails at eps_hat
+    7.5e-4 with its largest residuals at that edge (measured,
+    docs/decisions/shear-rate-resolution.md)."""
     data = load_case(CASE).model_dump(mode="json")
     data["geometry"]["height"] = 1.5 * data["geometry"]["width"]
+    data["solver"]["regularization"]["shear_rate_resolution"] = 0.125
     data["solver"]["error_estimate"] = False
     data["output"] = {"vtk": False, "pictures": False, "profiles": []}
     summary = run_case(Case.model_validate(data), tmp_path)
