@@ -279,8 +279,11 @@ class _Terms:
         return self.unknowns[1]
 
     @property
-    def resolution(self) -> Any:
-        """kappa_h h: the length of the shear rate's cell term (``_resolved_shear_rate``)."""
+    def resolution(self) -> Any | None:
+        """kappa_h h: the length of the shear rate's cell term (``_resolved_shear_rate``);
+        None without the term (kappa_h = 0: the forms do not carry it)."""
+        if self.options.shear_rate_resolution == 0:
+            return None
         return self.c["shear_rate_resolution"] * ufl.CellDiameter(self.mesh)
 
     @property
@@ -301,9 +304,9 @@ class _Terms:
 
 
 def _resolved_shear_rate(law: RegularisedLaw, coordinates: Coordinates, w: Any,
-                         resolution: Any) -> Any:
+                         resolution: Any | None) -> Any:
     """|gamma_dot|_eps with the cell term: sqrt(2 D:D + (kappa_h h)^2 2 grad D : grad D
-    + eps^2), ``resolution`` = kappa_h h.
+    + eps^2), ``resolution`` = kappa_h h (None: sqrt(2 D:D + eps^2)).
 
     Why: where the creeping zone meets the flow, |gamma_dot| crosses zero inside cells
     (D(u) is linear in a P2 cell) and eta = p_+ G / |gamma_dot|_eps peaks there over a
@@ -314,13 +317,15 @@ def _resolved_shear_rate(law: RegularisedLaw, coordinates: Coordinates, w: Any,
     varies by a bounded factor inside any cell; where the flow is smooth it changes
     |gamma_dot|^2 by O(h^2) (docs/decisions/shear-rate-resolution.md)."""
     D = coordinates.strain_rate(w)
+    if resolution is None:
+        return law.shear_rate(2 * ufl.inner(D, D))
     grad_D = ufl.grad(D)
     return law.shear_rate(2 * ufl.inner(D, D)
                           + resolution * resolution * 2 * ufl.inner(grad_D, grad_D))
 
 
 def _constitutive_fields(law: RegularisedLaw, coordinates: Coordinates, u: Any, p: Any,
-                         resolution: Any) -> dict[str, Any]:
+                         resolution: Any | None) -> dict[str, Any]:
     """The law at (u, p): eqs. (EoS), (eta2), (hyps) regularised (solver.regularization);
     D(u) with the hoop rate in (r, z) (``solver.coordinates``); ``resolution``: kappa_h h
     of the cell term (``_resolved_shear_rate``)."""

@@ -23,6 +23,7 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from solver.case import InvalidInput
 from solver.forms import GranularForms
 
 if TYPE_CHECKING:
@@ -173,10 +174,17 @@ class SnesProblem:
         self.forms, self.newton = forms, newton
         self.prefix = f"granflow_{next(_prefix_counter)}_"
         iterative = newton.linear_solver == "iterative"
-        self.problem = dolfinx.fem.petsc.NonlinearProblem(
-            forms.residual, forms.unknowns, bcs=forms.bcs, kind="mpi", J=forms.jacobian,
-            P=forms.preconditioner if iterative else None,
-            petsc_options_prefix=self.prefix, petsc_options=newton.petsc_options())
+        try:
+            self.problem = dolfinx.fem.petsc.NonlinearProblem(
+                forms.residual, forms.unknowns, bcs=forms.bcs, kind="mpi", J=forms.jacobian,
+                P=forms.preconditioner if iterative else None,
+                petsc_options_prefix=self.prefix, petsc_options=newton.petsc_options())
+        except PETSc.Error as error:
+            if not newton.extra_options:        # granflow's own options: a bug
+                raise
+            lines = [line.removeprefix("[0] ").strip() for line in str(error).splitlines()]
+            raise InvalidInput("solver.petsc_options", f"PETSc refuses these options: "
+                               f"{lines[-1]} ({lines[0]})") from None
         self._near_null: list[PETSc.Vec] = []
         if newton.petsc_options().get("pc_type") == "fieldsplit":
             self._split_fields()

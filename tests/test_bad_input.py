@@ -70,6 +70,22 @@ def test_huge_mesh_rejected_quickly(tmp_path: Path):
     validate_case(data, "huge.yaml")
 
 
+def test_petsc_option_that_petsc_refuses_exit_2(tmp_path: Path):
+    """An option PETSc cannot set up (a viewer option given a boolean) is the user's key,
+    not a traceback: exit 2, the run's progress lines and then one error line."""
+    data = chute_data()
+    data["solver"] = {"petsc_options": {"ksp_converged_reason": True}}
+    path = tmp_path / "options.yaml"
+    path.write_text(yaml.safe_dump(data))
+    result = granflow("run", str(path), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error ")]
+    assert len(errors) == 1, result.stderr[-2000:]
+    assert errors[0].startswith(f"error {path}: solver.petsc_options: PETSc refuses these "
+                                "options: Unsupported viewer true")
+    assert not (tmp_path / "out").exists()
+
+
 def test_unreadable_msh_exit_2(tmp_path: Path):
     (tmp_path / "bad.msh").write_text("this is not a gmsh file\n")
     data = chute_data()
