@@ -2,9 +2,10 @@
 
     PYTHONPATH=. .venv/bin/python studies/round_silo_report.py
 
-Reads docs/silo/matrix/matrix_round.csv, matrix_cone.csv and (the planar hopper, for
-comparison) matrix_hopper.csv; writes docs/axisymmetric/round_silo.md (every number in it
-is read from those CSVs), round_silo_beverloo.png and cone.png. Discharge rates of the
+Reads docs/silo/matrix/matrix_round.csv, matrix_round_mesh.csv, matrix_cone.csv and (the
+planar hopper and silo, for comparison) matrix_hopper.csv and matrix_planar_mesh.csv;
+writes docs/axisymmetric/round_silo.md (every number in it is read from those CSVs),
+round_silo_beverloo.png, round_silo_orifice_cells.png and cone.png. Discharge rates of the
 round scenes are kg/s for the whole circle (summary.json ``mass_flow_rate``).
 """
 
@@ -107,6 +108,59 @@ def mesh_and_height(rows: list[dict]) -> list[str]:
     return lines
 
 
+def cell_series(rows: list[dict]) -> tuple[list[list[str]], list[tuple[float, float]]]:
+    """Table rows with the change from the next coarser converged mesh, and the converged
+    (h [mm], rate)."""
+    body, points, previous = [], [], None
+    for r in rows:
+        rate = r["mass_flow_rate"] if r["status"] == "converged" else None
+        h = 1e3 * r["overrides"]["mesh.wall_cell_size"]
+        body.append(run_row(r, f"{h:.3g} mm") + [
+            f"{rate / previous - 1:+.2%}" if rate and previous else "-"])
+        points += [(h, rate)] if rate else []
+        previous = rate or previous
+    return body, points
+
+
+def orifice_cells(rows: list[dict], planar: list[dict], figure: Path) -> list[str]:
+    """The rate against the orifice's cells and the floor (``round_mesh``, ``planar_mesh``)."""
+    walls = [r for r in rows if r["label"].startswith("round_mesh_wall")]
+    round_body, round_points = cell_series(walls)
+    planar_body, planar_points = cell_series(planar)
+    lines = ["Orifice, floor and wall cells refined at D = 20 d, the bulk at 5 mm, "
+             "`shear_rate_resolution: 0.125`, the case's top (not imposed) and outlet floor "
+             "(kappa = 1.5); change: from the next coarser converged mesh. The round silo "
+             "(kg/s):", ""]
+    lines += table(HEADER + ["change"], round_body)
+    lines += ["", "The planar cases/silo_flat.yaml (outlet floor kappa = 1) on the same meshes "
+              "(kg/(m s)):", ""]
+    lines += table(HEADER + ["change"], planar_body)
+    base = walls[0] if walls and walls[0]["status"] == "converged" else None   # 1.25 mm
+    floors = [r for r in rows if r["label"].startswith("round_mesh_floor")]
+    lines += ["", "The round silo's outlet floor (kappa rho_b g h at the orifice) on the 1.25 mm "
+              "mesh:", ""]
+    lines += table(HEADER + ["change from kappa = 1.5"], [
+        run_row(r, f"kappa = {r['overrides']['solver.regularization.outlet_floor']:g}")
+        + [f"{r['mass_flow_rate'] / base['mass_flow_rate'] - 1:+.2%}"
+           if base and r["mass_flow_rate"] else "-"] for r in floors])
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
+    for points, label in ((round_points, "round silo (r, z)"), (planar_points, "planar silo")):
+        if points:
+            h, rate = np.array(points).T
+            ax.semilogx(h, rate / rate[0], "o-", label=label)
+    ax.set_xlabel("orifice, floor and wall cell size [mm]")
+    ax.set_ylabel("rate / rate at the coarsest converged mesh")
+    ax.set_title("D = 20 d: the rate against the orifice's cells")
+    ax.invert_xaxis()
+    ax.legend()
+    fig.savefig(figure, dpi=130)
+    plt.close(fig)
+    return lines + ["", f"![]({figure.name})"]
+
+
 def cone(rows: list[dict], planar: list[dict], figure: Path) -> list[str]:
     flat = {r["overrides"].get("geometry.half_angle_deg"): r for r in planar
             if r["label"].endswith("_case")}
@@ -156,6 +210,11 @@ def main() -> int:
     lines += beverloo(round_rows, args.docs / "round_silo_beverloo.png")
     lines += ["", "![](round_silo_beverloo.png)", "", "## Mesh, fill height and cost", ""]
     lines += mesh_and_height(round_rows)
+    mesh_rows = read(args.matrix / "matrix_round_mesh.csv")
+    if mesh_rows:
+        lines += ["", "## The rate against the orifice's cells", ""]
+        lines += orifice_cells(mesh_rows, read(args.matrix / "matrix_planar_mesh.csv"),
+                               args.docs / "round_silo_orifice_cells.png")
     lines += ["", "## Conical hopper: cases/hopper_conical.yaml (its accuracy stop), beside the "
               "planar hopper (case mesh, walked to eps_hat = 1e-6)", ""]
     lines += cone(read(args.matrix / "matrix_cone.csv"), read(args.matrix / "matrix_hopper.csv"),
