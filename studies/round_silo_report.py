@@ -15,6 +15,7 @@ import argparse
 import csv
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +40,20 @@ def read(path: Path) -> list[dict]:
 def table(header: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + [
         "| " + " | ".join(row) + " |" for row in rows]
+
+
+def new_figure() -> tuple[Any, Any]:
+    """(figure, axes) of one off-screen plot."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt.subplots(figsize=(5.5, 4), constrained_layout=True)
+
+
+def save(fig: Any, path: Path) -> None:
+    import matplotlib.pyplot as plt
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
 
 
 def run_row(r: dict, what: str) -> list[str]:
@@ -67,10 +82,7 @@ def beverloo(rows: list[dict], figure: Path) -> list[str]:
               f"Beverloo's 3D law W = C rho_b sqrt(g) (D - k d)^(5/2): **C = {fixed.C:.3f}, "
               f"k = {fixed.k:.2f}** (rms {fixed.rms:.2%}); free exponent **n = {free.n:.3f}** "
               f"(k = {free.k:.2f}, rms {free.rms:.2%})."]
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
+    fig, ax = new_figure()
     ax.loglog(D / D_GRAIN, W, "o", label="granflow, round silo (r, z)")
     s = np.linspace(D.min(), D.max(), 100)
     ax.loglog(s / D_GRAIN, fixed.C * RHO_B * np.sqrt(G) * (s - fixed.k * D_GRAIN) ** 2.5, "-",
@@ -79,8 +91,7 @@ def beverloo(rows: list[dict], figure: Path) -> list[str]:
     ax.set_ylabel("discharge rate [kg/s]")
     ax.set_title(f"Round silo, W = 100 d (free exponent {free.n:.2f})")
     ax.legend()
-    fig.savefig(figure, dpi=130)
-    plt.close(fig)
+    save(fig, figure)
     return lines
 
 
@@ -143,10 +154,7 @@ def orifice_cells(rows: list[dict], planar: list[dict], figure: Path) -> list[st
         run_row(r, f"kappa = {r['overrides']['solver.regularization.outlet_floor']:g}")
         + [f"{r['mass_flow_rate'] / base['mass_flow_rate'] - 1:+.2%}"
            if base and r["mass_flow_rate"] else "-"] for r in floors])
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
+    fig, ax = new_figure()
     for points, label in ((round_points, "round silo (r, z)"), (planar_points, "planar silo")):
         if points:
             h, rate = np.array(points).T
@@ -156,8 +164,7 @@ def orifice_cells(rows: list[dict], planar: list[dict], figure: Path) -> list[st
     ax.set_title("D = 20 d: the rate against the orifice's cells")
     ax.invert_xaxis()
     ax.legend()
-    fig.savefig(figure, dpi=130)
-    plt.close(fig)
+    save(fig, figure)
     return lines + ["", f"![]({figure.name})"]
 
 
@@ -171,10 +178,7 @@ def cone(rows: list[dict], planar: list[dict], figure: Path) -> list[str]:
         body.append(run_row(r, f"{angle:g} deg") + [
             f"{p['mass_flow_rate']:.4g}" if p and p["mass_flow_rate"] else "-"])
     lines = table(HEADER + ["planar hopper [kg/(m s)]"], body)
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
+    fig, ax = new_figure()
     conv = [r for r in rows if r["mass_flow_rate"]]
     ax.plot([r["overrides"]["geometry.half_angle_deg"] for r in conv],
             [r["mass_flow_rate"] for r in conv], "o-", label="cone, kg/s")
@@ -188,8 +192,7 @@ def cone(rows: list[dict], planar: list[dict], figure: Path) -> list[str]:
     twin.set_ylabel("planar hopper [kg/(m s)]")
     fig.legend(loc="upper right")
     ax.set_title("Conical hopper against the planar hopper, D = 20 d")
-    fig.savefig(figure, dpi=130)
-    plt.close(fig)
+    save(fig, figure)
     return lines
 
 

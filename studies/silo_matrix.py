@@ -107,16 +107,15 @@ def round_silo() -> list[tuple[str, str, dict]]:
     return runs + [("round_planar_D20d", "cases/silo_flat.yaml", QUIET)]
 
 
-ROUND_WALL_CELLS = tuple(1.25e-3 / 2 ** (k / 2) for k in range(5))    # 1.25 ... 0.3125 mm
-
-
+ORIFICE_CELL_SIZES = tuple(1.25e-3 / 2 ** (k / 2) for k in range(5))    # 1.25 ... 0.3125 mm
 CELL_TERM = {"solver.regularization.shear_rate_resolution": 0.125}
 
 
 def orifice_cells(prefix: str, case: str) -> list[tuple[str, str, dict]]:
+    """``case`` at D = 20 d on walls, floor and orifice of ORIFICE_CELL_SIZES (bulk 5 mm)."""
     return [(f"{prefix}_wall{1e3 * h:.3g}mm", case,
              {**QUIET, **CELL_TERM, "mesh.wall_cell_size": h, "solver.time_limit_s": 1800.0})
-            for h in ROUND_WALL_CELLS]
+            for h in ORIFICE_CELL_SIZES]
 
 
 def round_mesh() -> list[tuple[str, str, dict]]:
