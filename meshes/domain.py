@@ -101,6 +101,28 @@ class DomainMesh:
                 np.linalg.norm(q - s[..., None] * ab, axis=2), axis=1)
         return distances
 
+    def corners(self, name: str, others: Iterable[str]) -> np.ndarray:
+        """The points (k x 2, on every rank) where boundary ``name`` meets any of
+        ``others``: the end points its facets share with theirs."""
+        def gathered(n: str) -> np.ndarray:
+            return np.concatenate(self.comm.allgather(self._owned_segments(n))).reshape(-1, 2)
+        own = np.unique(gathered(name), axis=0)
+        theirs = np.concatenate([gathered(n) for n in others] or [np.empty((0, 2))])
+        if len(theirs) == 0:
+            return np.empty((0, 2))
+        tol = 1e-9 * float(np.ptp(own, axis=0).max() or 1.0)
+        shared = [np.min(np.linalg.norm(theirs - p, axis=1)) <= tol for p in own]
+        return own[np.asarray(shared, dtype=bool)]
+
+    def corner_distance(self, name: str, others: Iterable[str], points: np.ndarray
+                        ) -> np.ndarray:
+        """Distance from each of ``points`` (n x 2 or n x 3) to the nearest of
+        ``corners(name, others)``; inf where there are none."""
+        corners = self.corners(name, others)
+        if len(corners) == 0:
+            return np.full(len(points), np.inf)
+        return np.min(np.linalg.norm(points[:, None, :2] - corners[None], axis=2), axis=1)
+
     def num_facets(self, name: str) -> int:
         """Global number of facets of boundary ``name``."""
         fdim = self.mesh.topology.dim - 1

@@ -294,7 +294,8 @@ class Regularization(_Strict):
     pressure_floor: Positive = _field(1.0e-2, "p_floor of the smooth floor p_+ = (p + sqrt(p^2 + "
                                       "p_floor^2))/2 used where sqrt(p) and p G appear, in units "
                                       "of rho_p g d (raised at free outlets, `outlet_floor`, "
-                                      "and next to free tops, `top_floor`)")
+                                      "at their edges, `edge_floor`, and next to free tops, "
+                                      "`top_floor`)")
     outlet_floor: Positive = _field(
         1.0, "at a free outlet (silo orifice, hopper outlet) the pressure floor is at least this "
         "times rho_b g h, h the outlet's cell size: the pressure over about one cell, over "
@@ -306,6 +307,15 @@ class Regularization(_Strict):
         "outlet's rule on the top's cells, where an unloaded top meets a no-slip wall and "
         "its layer at the wall goes into tension; 0: no raised floor "
         "(docs/decisions/orifice.md, \"The free top's floor\")")
+    edge_floor: Annotated[float, Field(ge=0)] = _field(
+        5.0, "at a free outlet's edges (where it meets a wall or floor) the pressure floor is "
+        "at least this times rho_b g l exp(-distance / l), l = `edge_floor_length`: the "
+        "pressure jumps there from the outlet's 0 to the wall's load within one cell of any "
+        "size, and the orifice's opening stalled in that cell; the layer spreads the jump of "
+        "p_+ over a grain-sized length; 0: no raised floor "
+        "(docs/decisions/orifice.md, \"The orifice's edge floor\")")
+    edge_floor_length: Positive = _field(
+        1.0, "l of `edge_floor`, in grain diameters")
     shear_rate_resolution: Annotated[float, Field(ge=0)] = _field(
         0.0, "scenes with a free outlet (silo, hopper, .msh): kappa_h of the cell term in "
         "|gamma_dot|_eps^2 = 2 D:D + (kappa_h h)^2 2 grad D : grad D + eps^2, h the cell's "

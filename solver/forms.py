@@ -123,7 +123,7 @@ class FormOptions:
     inertial_number_cap: float
     linearization: str             # "primal" | "primal_dual" (``DualStress``)
     shear_rate_resolution: float   # kappa_h of the shear rate's cell term
-    floor_layers: tuple[FloorLayer, ...] = ()   # the floor raised next to free tops
+    floor_layers: tuple[FloorLayer, ...] = ()   # raised next to free tops, outlets' edges
 
     @classmethod
     def from_solver(cls, s: SolverOptions) -> FormOptions:
@@ -378,14 +378,21 @@ def _law(c: dict[str, fem.Constant], grains: Grains, pressure_floor_hat: Any) ->
 def _pressure_floor(domain: DomainMesh, space: fem.FunctionSpace, c: dict[str, fem.Constant],
                     layers: tuple[FloorLayer, ...]) -> Any:
     """The floor [rho_p |g| d]: the constant ``pressure_floor_hat``, raised next to free
-    tops to the largest ``FloorLayer`` floor_hat exp(-distance / thickness), interpolated
-    in ``space`` (P1: the floor varies over a layer of cells)."""
+    tops and at free outlets' edges to the largest ``FloorLayer`` floor_hat
+    exp(-distance / thickness), interpolated in ``space`` (P1: the floor varies over a
+    layer of cells)."""
     if not layers:
         return c["pressure_floor_hat"]
     points = space.tabulate_dof_coordinates()
+
+    def distance(layer: FloorLayer) -> np.ndarray:
+        if layer.corners_with:
+            return domain.corner_distance(layer.boundary, layer.corners_with, points)
+        return domain.distance(layer.boundary, points)
+
     raised = fem.Function(space, name="raised_pressure_floor")
-    raised.x.array[:] = np.max([layer.floor_hat * np.exp(
-        -domain.distance(layer.boundary, points) / layer.thickness) for layer in layers], axis=0)
+    raised.x.array[:] = np.max([layer.floor_hat * np.exp(-distance(layer) / layer.thickness)
+                                for layer in layers], axis=0)
     return ufl.max_value(c["pressure_floor_hat"], raised)
 
 

@@ -24,7 +24,9 @@ fraction of a grain thick; the floor spreads that layer over the pressure range 
 and at a free outlet p_floor is tied to the outlet's cells (``solver.scenes``), so that
 the layer spans about one cell and vanishes with it (docs/decisions/orifice.md). A free
 top has the same layer, where its pressure falls to the surcharge; there the floor is
-raised to the top's own cell size, in a layer as thick (``FloorLayer``).
+raised to the top's own cell size, in a layer as thick (``FloorLayer``). At an outlet's
+edge, where it meets a wall, the pressure jumps from 0 to the wall's load; there the floor
+is raised over a length of about a grain (``FloorLayer``, ``corners_with``).
 
 The regularisation parameters are dimensionless in the case file (``Scales``):
 eps = eps_hat sqrt(|g|/d), eps_u = eps_u_hat sqrt(|g| d), p_floor = p_floor_hat rho_p |g| d.
@@ -85,18 +87,25 @@ class Scales:
 
 @dataclass(frozen=True, slots=True)
 class FloorLayer:
-    """The floor raised next to a free top: ``floor_hat`` [rho_p |g| d] on boundary
-    ``boundary``, decaying as exp(-distance / thickness) into the domain (thickness [m]);
-    the floor is the larger of this and the scene's own everywhere.
+    """The floor raised to ``floor_hat`` [rho_p |g| d] on boundary ``boundary`` (or, with
+    ``corners_with``, at the points where it meets those boundaries), decaying as
+    exp(-distance / thickness) into the domain (thickness [m]); the floor is the larger of
+    the layers and the scene's own everywhere.
 
-    Why: where a no-slip wall meets a free top without surcharge, the top layer at the
-    wall is dragged into tension (p < 0); under the outlet's floor, a fraction of the top's
-    cells, its p_+ and viscosity collapse and the orifice's opening stalls there
-    (docs/decisions/orifice.md, "The free top's floor")."""
+    Why, next to a free top: where a no-slip wall meets a free top without surcharge, the
+    top layer at the wall is dragged into tension (p < 0); under the outlet's floor, a
+    fraction of the top's cells, its p_+ and viscosity collapse and the orifice's opening
+    stalls there (docs/decisions/orifice.md, "The free top's floor").
+
+    Why, at a free outlet's edge (its corners with the walls): the pressure jumps there
+    from the outlet's p = 0 to the wall's load within one cell, whatever the cell's size,
+    and the orifice's opening stalled in that cell; the layer resolves the jump of p_+ over
+    a physical length instead (docs/decisions/orifice.md, "The orifice's edge floor")."""
 
     boundary: str
     floor_hat: float
     thickness: float
+    corners_with: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)

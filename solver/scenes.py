@@ -198,6 +198,23 @@ def free_top_floors(case: Case, scene: Scene, scene_floor: float) -> tuple[Floor
     return tuple(layers)
 
 
+def outlet_edge_floors(case: Case, scene: Scene, scene_floor: float
+                       ) -> tuple[FloorLayer, ...]:
+    """The floor at each free outlet's edges (its corners with the walls):
+    ``solver.regularization.edge_floor`` times rho_b |g| l, l = ``edge_floor_length``
+    grain diameters, decaying over l, for the reason ``FloorLayer`` gives. Only layers
+    above ``scene_floor`` [rho_p |g| d] are kept."""
+    r, d = case.solver.regularization, case.material.grain_diameter
+    length = r.edge_floor_length * d
+    floor_hat = _cell_floor(case, r.edge_floor, length)
+    walls = tuple(n for n, bc in scene.boundary_conditions.items()
+                  if isinstance(bc, (CoulombWall, NoSlipWall)))
+    if floor_hat <= scene_floor or not walls:
+        return ()
+    return tuple(FloorLayer(name, floor_hat, length, corners_with=walls)
+                 for name in scene.free_outlets)
+
+
 def shear_rate_resolution(case: Case, scene: Scene) -> float:
     """kappa_h of the shear rate's cell term (``solver.forms._resolved_shear_rate``):
     ``solver.regularization.shear_rate_resolution`` in a scene with a free outlet, 0

@@ -47,6 +47,7 @@ from solver.scenes import (
     Scene,
     build_scene,
     free_top_floors,
+    outlet_edge_floors,
     outlet_pressure_floor,
     shear_rate_resolution,
 )
@@ -221,11 +222,13 @@ def _set_up(case: Case, comm: MPI.Comm, progress: Progress, say) -> _Run:
 
 def build_forms(case: Case, scene: Scene) -> GranularForms:
     """The forms of ``case`` on its scene, with the case's solver options, the scene's
-    pressure floor (``solver.scenes.outlet_pressure_floor``, ``free_top_floors``) and its
+    pressure floor (``solver.scenes.outlet_pressure_floor``, ``free_top_floors``,
+    ``outlet_edge_floors``) and its
     shear rate's cell term (``shear_rate_resolution``)."""
     floor = outlet_pressure_floor(case, scene)
+    layers = free_top_floors(case, scene, floor) + outlet_edge_floors(case, scene, floor)
     options = dataclasses.replace(FormOptions.from_solver(case.solver), pressure_floor_hat=floor,
-                                  floor_layers=free_top_floors(case, scene, floor),
+                                  floor_layers=layers,
                                   shear_rate_resolution=shear_rate_resolution(case, scene))
     return build_problem(scene.domain, scene.grains, scene.boundary_conditions,
                          scene.flow_rate, options=options, axisymmetric=scene.axisymmetric)

@@ -145,6 +145,26 @@ def test_distance_to_a_boundary(symmetry):
                        rtol=0, atol=1e-12)
 
 
+@pytest.mark.mpi
+@pytest.mark.parametrize("symmetry", [True, False])
+def test_corners_of_the_orifice(symmetry):
+    """DomainMesh.corners: the orifice meets the floor at its edges (+-D/2, 0) (only
+    +D/2 on the half domain, whose orifice ends on the symmetry line), and
+    corner_distance is the distance to the nearer edge, on every rank; a boundary that
+    touches none of the others has no corners (distance inf)."""
+    dm = build("silo", symmetry)
+    half_d = 0.5 * SILO["orifice_width"]
+    edges = [[half_d, 0.0]] if symmetry else [[-half_d, 0.0], [half_d, 0.0]]
+    corners = dm.corners("orifice", ["floor", "wall"])
+    assert np.allclose(corners[np.argsort(corners[:, 0])], edges, rtol=0, atol=1e-12)
+    x = dm.mesh.geometry.x
+    nearest = np.hypot(np.abs(x[:, 0]) - half_d, x[:, 1]) if not symmetry \
+        else np.hypot(x[:, 0] - half_d, x[:, 1])
+    assert np.allclose(dm.corner_distance("orifice", ["floor"], x), nearest, rtol=0, atol=1e-12)
+    assert len(dm.corners("orifice", ["top"])) == 0
+    assert np.all(np.isinf(dm.corner_distance("orifice", ["top"], x)))
+
+
 @pytest.mark.parametrize("kind", ["chute", "structured", "silo", "hopper"])
 def test_full_domain_is_mirror_symmetric(kind):
     full, half = build(kind, False), build(kind, True)
