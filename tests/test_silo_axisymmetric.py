@@ -15,8 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 from solver.case import Case, load_case
+from solver.scenes import build_scene, outlet_edge_floors, outlet_pressure_floor
 from solver.simulate import run_case
 from studies.silo_fits import beverloo_fit, shifted_power_law_fit
 
@@ -91,5 +93,23 @@ def test_shear_rate_cell_term_at_a_creeping_zone_edge(tmp_path):
     data["solver"]["error_estimate"] = False
     data["output"] = {"vtk": False, "pictures": False, "profiles": []}
     summary = run_case(Case.model_validate(data), tmp_path)
+    assert summary["status"] == "converged" and summary["attempts"] == 1
+    assert summary["mass_balance_relative_error"] <= 1e-8
+
+
+def test_edge_floor_at_a_wide_orifice(tmp_path):
+    """The floor raised at the orifice's edge (``solver.regularization.edge_floor``) sits at
+    the edge (r, z) = (D/2, 0), where the orifice meets the floor, not where it meets the
+    axis; with it D = 30 d on the coarse mesh converges in one attempt over the whole eps
+    walk, mass in = out. With ``edge_floor: 0`` this walk fails at eps_hat 0.0866 (line
+    search failures; measured, docs/decisions/orifice.md, "The orifice's edge floor")."""
+    case = round_silo(0.030)
+    scene = build_scene(case, MPI.COMM_WORLD)
+    (layer,) = outlet_edge_floors(case, scene, outlet_pressure_floor(case, scene))
+    assert layer.boundary == "orifice" and "floor" in layer.corners_with
+    assert np.allclose(scene.domain.corners(layer.boundary, layer.corners_with), [[0.015, 0.0]],
+                       rtol=0, atol=1e-12)
+    assert layer.thickness == pytest.approx(case.material.grain_diameter)
+    summary = run_case(case, tmp_path)
     assert summary["status"] == "converged" and summary["attempts"] == 1
     assert summary["mass_balance_relative_error"] <= 1e-8
