@@ -223,8 +223,7 @@ def _set_up(case: Case, comm: MPI.Comm, progress: Progress, say) -> _Run:
 def build_forms(case: Case, scene: Scene) -> GranularForms:
     """The forms of ``case`` on its scene, with the case's solver options, the scene's
     pressure floor (``solver.scenes.outlet_pressure_floor``, ``free_top_floors``,
-    ``outlet_edge_floors``) and its
-    shear rate's cell term (``shear_rate_resolution``)."""
+    ``outlet_edge_floors``) and its shear rate's cell term (``shear_rate_resolution``)."""
     floor = outlet_pressure_floor(case, scene)
     layers = free_top_floors(case, scene, floor) + outlet_edge_floors(case, scene, floor)
     options = dataclasses.replace(FormOptions.from_solver(case.solver), pressure_floor_hat=floor,
