@@ -38,3 +38,7 @@ solver:
                               # this mesh): the default 1 stalls the eps walk at 1.15e-3 here
                               # (line search failures, exit 3; measured). A last resort
                               # to get this case through, not a fix at the cause.
+    edge_floor: 5.0           # the floor raised to 5 rho_b g d at the orifice's edge, decaying
+                              # over a grain: without it D = 25 d and the orifice's finer
+                              # meshes stall at the opening's end (measured;
+                              # docs/decisions/orifice.md, "The orifice's edge floor")

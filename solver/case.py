@@ -308,12 +308,14 @@ class Regularization(_Strict):
         "its layer at the wall goes into tension; 0: no raised floor "
         "(docs/decisions/orifice.md, \"The free top's floor\")")
     edge_floor: Annotated[float, Field(ge=0)] = _field(
-        5.0, "at a free outlet's edges (where it meets a wall or floor) the pressure floor is "
+        0.0, "at a free outlet's edges (where it meets a wall or floor) the pressure floor is "
         "at least this times rho_b g l exp(-distance / l), l = `edge_floor_length`: the "
         "pressure jumps there from the outlet's 0 to the wall's load within one cell of any "
-        "size, and the orifice's opening stalled in that cell; the layer spreads the jump of "
-        "p_+ over a grain-sized length; 0: no raised floor "
-        "(docs/decisions/orifice.md, \"The orifice's edge floor\")")
+        "size, and the orifice's opening can stall in that cell; the layer spreads the jump "
+        "of p_+ over a grain-sized length. 0: no raised floor (the default: over the planar "
+        "silo matrix 5 converges as many cells as it loses; the round silo converges every "
+        "outlet with 5, cases/silo_axisymmetric.yaml; docs/decisions/orifice.md, \"The "
+        "orifice's edge floor\")")
     edge_floor_length: Positive = _field(
         1.0, "l of `edge_floor`, in grain diameters")
     shear_rate_resolution: Annotated[float, Field(ge=0)] = _field(

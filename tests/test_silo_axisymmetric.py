@@ -5,8 +5,9 @@ law W = C rho_b sqrt(g) (D - k d)^(5/2) (DESIGN.md §3).
 Three round orifices D = 10, 15, 20 d on the coarse mesh of tests/test_silo.py (1 cm
 bulk cells, 1.25 mm along wall, floor and orifice), fill height H = 0.1 m. The free
 exponent n of W = A (D - k d)^n (A, k, n fitted, exact through 3 points) is the test: a
-planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. Measured:
-W = 0.02655, 0.07847, 0.16943 kg/s, n = 2.68 (k = -0.05); with n = 5/2, C = 0.710, k = 0.88.
+planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. Measured
+(with the case's edge floor, ``solver.regularization.edge_floor: 5``): W = 0.02679,
+0.07871, 0.16918 kg/s, n = 2.67 (k = -0.03); with n = 5/2, C = 0.703, k = 0.81.
 """
 
 from __future__ import annotations
