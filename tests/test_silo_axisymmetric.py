@@ -12,6 +12,9 @@ planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. 
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -114,3 +117,20 @@ def test_edge_floor_at_a_wide_orifice(tmp_path):
     summary = run_case(case, tmp_path)
     assert summary["status"] == "converged" and summary["attempts"] == 1
     assert summary["mass_balance_relative_error"] <= 1e-8
+
+
+def test_two_ranks_equal_one(runs, tmp_path):
+    """`mpirun -n 2 granflow run` on the D = 20 d round silo gives the serial rate to 1e-8:
+    the edge floor's corners are gathered on every rank (``DomainMesh.corners``), so each
+    rank raises the floor at the same edge."""
+    case, serial = runs[0.020]
+    case_file = tmp_path / "round.yaml"
+    case_file.write_text(json.dumps(case.model_dump(mode="json")))
+    mpirun = Path(sys.executable).parent / "mpirun"
+    result = subprocess.run([str(mpirun), "-n", "2", sys.executable, "-m", "solver.cli", "run",
+                             str(case_file), "--out", str(tmp_path / "run")],
+                            capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert result.returncode == 0, result.stderr[-3000:]
+    parallel = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert parallel["ranks"] == 2 and parallel["status"] == "converged"
+    assert parallel["mass_flow_rate"] == pytest.approx(serial["mass_flow_rate"], rel=1e-8)
