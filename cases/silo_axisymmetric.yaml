@@ -41,4 +41,6 @@ solver:
     edge_floor: 5.0           # the floor raised to 5 rho_b g d at the orifice's edge, decaying
                               # over a grain: without it D = 25 d and the orifice's finer
                               # meshes stall at the opening's end (measured;
-                              # docs/decisions/orifice.md, "The orifice's edge floor")
+                              # docs/decisions/orifice.md, "The orifice's edge floor").
+                              # A setting of this case, not a default: over the planar
+                              # scenes and the cone it stalls as many cells as it converges.
