@@ -12,7 +12,7 @@ import yaml
 
 from solver.case import CaseError, validate_case
 
-from test_case_files import ROOT, granflow
+from granflow_cli import ROOT, granflow
 
 CHUTE = ROOT / "cases" / "chute_fully_developed.yaml"
 

@@ -3,24 +3,13 @@ shipped ones pass."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from granflow_cli import ROOT, granflow
+
 INVALID = sorted((ROOT / "tests" / "invalid_cases").glob("*.yaml"))
-
-
-def granflow(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "solver.cli", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 def expected_key(path: Path) -> str:

@@ -11,7 +11,6 @@ import json
 import math
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,8 @@ from solver.output import read_profile
 from solver.reference import exact_chute, threshold_mass_flow_rate
 from solver.simulate import run_case
 
-ROOT = Path(__file__).resolve().parents[1]
+from granflow_cli import ROOT, granflow, save_case
+
 DEFAULT = ROOT / "cases" / "chute_fully_developed.yaml"
 
 
@@ -207,27 +207,8 @@ def test_paraview_opens_solution(runs):
 def test_two_ranks_equal_one(runs, tmp_path):
     """`mpirun -n 2 granflow run` gives the serial results to 1e-8 relative."""
     case, summary, out = runs["W50d_25deg_slip"]
-    case_file = tmp_path / "case.yaml"
-    case_file.write_text(json.dumps(case.model_dump(mode="json")))
-    mpirun = Path(sys.executable).parent / "mpirun"
-    result = subprocess.run(
-        [
-            str(mpirun),
-            "-n",
-            "2",
-            sys.executable,
-            "-m",
-            "solver.cli",
-            "run",
-            str(case_file),
-            "--out",
-            str(tmp_path / "par"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=900,
-        cwd=ROOT,
-    )
+    case_file = save_case(case, tmp_path / "case.yaml")
+    result = granflow("run", str(case_file), "--out", str(tmp_path / "par"), ranks=2)
     assert result.returncode == 0, result.stderr[-3000:]
     parallel = json.loads((tmp_path / "par" / "summary.json").read_text())
     assert parallel["ranks"] == 2 and parallel["dofs"] == summary["dofs"]

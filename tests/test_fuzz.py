@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import copy
 import random
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +17,7 @@ from hypothesis import strategies as st
 from solver.case import CaseError, load_case
 from studies.case_mutations import BASES, CASE_FILES, answer, mutated_case, runnable_case
 
-from test_case_files import ROOT
+from granflow_cli import granflow
 
 FIXED = settings(deadline=None, database=None, derandomize=True,
                  suppress_health_check=[HealthCheck.too_slow])
@@ -64,11 +62,6 @@ def test_damaged_yaml_never_crashes(tmp_path_factory, path: Path, seed: int):
         load_case(damaged)
     except CaseError as err:
         assert all(line.startswith(str(damaged)) and "\n" not in line for line in err.problems)
-
-
-def granflow(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "solver.cli", *args], capture_output=True,
-                          text=True, timeout=180, cwd=ROOT)
 
 
 @settings(FIXED, max_examples=5)

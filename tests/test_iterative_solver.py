@@ -24,7 +24,7 @@ from solver.case import Case, load_case
 from solver.output import read_profile
 from solver.simulate import run_case
 
-from test_case_files import ROOT
+from granflow_cli import ROOT
 
 SMALL = Stress(width_d=20, eps=1e-5)
 KRYLOV_BOUND = {"small": 30, "default": 60}   # per Newton step (ksp_max_it is 400)

@@ -25,7 +25,7 @@ from postprocess.pictures import (
 from postprocess.plots import offscreen_window
 from postprocess.profiles import read_solution
 
-from test_case_files import granflow
+from granflow_cli import granflow
 
 VIRIDIS = cKDTree(colormaps["viridis"](np.linspace(0, 1, 256))[:, :3])
 

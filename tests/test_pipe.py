@@ -14,7 +14,6 @@ import json
 import math
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +29,8 @@ from solver.pipe_reference import exact_pipe, pipe_threshold_mass_flow_rate
 from solver.scenes import build_scene
 from solver.simulate import run_case
 
-ROOT = Path(__file__).resolve().parents[1]
+from granflow_cli import ROOT, granflow, save_case
+
 CASE = ROOT / "cases" / "pipe_fully_developed.yaml"
 SCENARIOS = {  # name: (width, wall angle, flow rate / threshold)
     "W50d_25deg_slip": (0.05, 25.0, 2.0),
@@ -115,9 +115,7 @@ def test_mass_flow_rate_is_the_whole_circle(runs, name):
 
 def test_reference_command_on_the_pipe(tmp_path):
     """`granflow reference` on the pipe case writes the exact pipe's summary and profile."""
-    result = subprocess.run([sys.executable, "-m", "solver.cli", "reference", str(CASE),
-                             "--out", str(tmp_path)], capture_output=True, text=True,
-                            timeout=300, cwd=ROOT)
+    result = granflow("reference", str(CASE), "--out", str(tmp_path))
     assert result.returncode == 0, result.stderr
     case = load_case(CASE)
     ref = reference_of(case)
@@ -131,12 +129,8 @@ def test_reference_command_on_the_pipe(tmp_path):
 def test_two_ranks_equal_one(runs, tmp_path):
     """`mpirun -n 2 granflow run` on the pipe gives the serial results to 1e-8 relative."""
     case, summary, out = runs["W50d_25deg_slip"]
-    case_file = tmp_path / "case.yaml"
-    case_file.write_text(json.dumps(case.model_dump(mode="json")))
-    mpirun = Path(sys.executable).parent / "mpirun"
-    result = subprocess.run([str(mpirun), "-n", "2", sys.executable, "-m", "solver.cli", "run",
-                             str(case_file), "--out", str(tmp_path / "par")],
-                            capture_output=True, text=True, timeout=900, cwd=ROOT)
+    case_file = save_case(case, tmp_path / "case.yaml")
+    result = granflow("run", str(case_file), "--out", str(tmp_path / "par"), ranks=2)
     assert result.returncode == 0, result.stderr[-3000:]
     parallel = json.loads((tmp_path / "par" / "summary.json").read_text())
     assert parallel["ranks"] == 2 and parallel["dofs"] == summary["dofs"]

@@ -11,7 +11,7 @@ import pytest
 
 from solver.output import read_profile
 
-from test_case_files import granflow
+from granflow_cli import granflow
 
 SUMMARY_KEYS = {
     "status",

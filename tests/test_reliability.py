@@ -20,21 +20,10 @@ import yaml
 
 from solver.case import load_case
 
-from test_case_files import ROOT
+from granflow_cli import MPIRUN, ROOT, command, granflow
 
 CHUTE = ROOT / "cases" / "chute_fully_developed.yaml"
 SILO = ROOT / "cases" / "silo_flat.yaml"
-MPIRUN = str(Path(sys.executable).parent / "mpirun")
-
-
-def command(*args: str, ranks: int = 1) -> list[str]:
-    cli = [sys.executable, "-m", "solver.cli", *args]
-    return [MPIRUN, "-n", str(ranks), *cli] if ranks > 1 else cli
-
-
-def granflow(*args: str, ranks: int = 1) -> subprocess.CompletedProcess:
-    return subprocess.run(command(*args, ranks=ranks), capture_output=True, text=True,
-                          timeout=300, cwd=ROOT)
 
 
 def write_case(tmp_path: Path, base: Path = CHUTE, **sections: dict) -> Path:

@@ -12,7 +12,7 @@ from mpi4py import MPI
 from solver.case import CaseError, load_case, validate_case
 from solver.resources import estimate
 
-from test_case_files import ROOT
+from granflow_cli import ROOT
 
 CASES = sorted((ROOT / "cases").glob("*.yaml"))
 CHUTE = ROOT / "cases" / "chute_fully_developed.yaml"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from test_case_files import ROOT, granflow
+from granflow_cli import ROOT, granflow
 
 
 def failing_case(tmp_path: Path, solver_section: str) -> Path:

@@ -13,9 +13,6 @@ physics, and the tolerances below are loose accordingly.
 from __future__ import annotations
 
 import csv
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +23,8 @@ from solver.output import read_profile
 from solver.simulate import run_case
 from studies.silo_fits import beverloo_fit, pure_power_law_exponent, shifted_power_law_fit
 
-ROOT = Path(__file__).resolve().parents[1]
+from granflow_cli import ROOT, granflow, save_case
+
 CASE = ROOT / "cases" / "silo_flat.yaml"
 WIDTHS = (0.010, 0.015, 0.020)
 WALLS = {"coulomb": {"friction_angle_deg": 25.0}, "no_slip": {"no_slip": True}}
@@ -261,13 +259,9 @@ def test_sweep_on_two_ranks(runs, tmp_path):
     not depend on the load above the orifice; 15.8835 -> 15.8811 kg/(m s) measured).
     ~55 s at load average 4 (two runs on two ranks)."""
     case = runs[0.020][0]
-    case_file = tmp_path / "silo.yaml"
-    case_file.write_text(json.dumps(case.model_dump(mode="json")))
-    mpirun = Path(sys.executable).parent / "mpirun"
-    result = subprocess.run([str(mpirun), "-n", "2", sys.executable, "-m", "solver.cli", "sweep",
-                             str(case_file), "--set", "top.surcharge=50,100",
-                             "--out", str(tmp_path / "sweep")],
-                            capture_output=True, text=True, timeout=900, cwd=ROOT)
+    case_file = save_case(case, tmp_path / "silo.yaml")
+    result = granflow("sweep", str(case_file), "--set", "top.surcharge=50,100",
+                      "--out", str(tmp_path / "sweep"), ranks=2)
     assert result.returncode == 0, result.stderr[-3000:]
     with (tmp_path / "sweep" / "sweep.csv").open() as stream:
         rows = list(csv.DictReader(stream))

@@ -13,9 +13,6 @@ planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +23,8 @@ from solver.scenes import build_scene, outlet_edge_floors, outlet_pressure_floor
 from solver.simulate import run_case
 from studies.silo_fits import beverloo_fit, shifted_power_law_fit
 
-ROOT = Path(__file__).resolve().parents[1]
+from granflow_cli import ROOT, granflow, save_case
+
 CASE = ROOT / "cases" / "silo_axisymmetric.yaml"
 DIAMETERS = (0.010, 0.015, 0.020)
 
@@ -124,12 +122,8 @@ def test_two_ranks_equal_one(runs, tmp_path):
     the edge floor's corners are gathered on every rank (``DomainMesh.corners``), so each
     rank raises the floor at the same edge."""
     case, serial = runs[0.020]
-    case_file = tmp_path / "round.yaml"
-    case_file.write_text(json.dumps(case.model_dump(mode="json")))
-    mpirun = Path(sys.executable).parent / "mpirun"
-    result = subprocess.run([str(mpirun), "-n", "2", sys.executable, "-m", "solver.cli", "run",
-                             str(case_file), "--out", str(tmp_path / "run")],
-                            capture_output=True, text=True, timeout=900, cwd=ROOT)
+    case_file = save_case(case, tmp_path / "round.yaml")
+    result = granflow("run", str(case_file), "--out", str(tmp_path / "run"), ranks=2)
     assert result.returncode == 0, result.stderr[-3000:]
     parallel = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert parallel["ranks"] == 2 and parallel["status"] == "converged"

@@ -39,7 +39,7 @@ from solver.output import read_profile
 from solver.reference import ChuteReference, exact_chute, threshold_mass_flow_rate
 from solver.simulate import SolveFailed, run_case
 
-from test_case_files import ROOT, granflow
+from granflow_cli import ROOT, granflow
 
 D = 1.0e-3                 # grain diameter of the default case [m]
 LENGTH = 0.01              # chute length [m]: the solution is invariant along it

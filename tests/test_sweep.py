@@ -6,8 +6,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -18,16 +16,10 @@ from solver.reference import threshold_mass_flow_rate
 from solver.simulate import run_case
 from solver.sweep import Setting, run_sweep, sweep_cases
 
-ROOT = Path(__file__).resolve().parents[1]
+from granflow_cli import ROOT, granflow
+
 CHUTE = ROOT / "cases" / "chute_fully_developed.yaml"
 SILO = ROOT / "cases" / "silo_flat.yaml"
-
-
-def granflow(*args: str, ranks: int = 1, timeout: float = 900) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "solver.cli", *args]
-    if ranks > 1:
-        command = [str(Path(sys.executable).parent / "mpirun"), "-n", str(ranks), *command]
-    return subprocess.run(command, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
