@@ -29,3 +29,12 @@ output:
     - {name: axis, start: [0.0, 0.0], end: [0.0, 0.2], points: 401}
     - {name: mid, start: [0.0, 0.1], end: [0.05, 0.1], points: 201}
     - {name: throat, start: [0.0, 0.02], end: [0.02154700538, 0.02], points: 101}
+solver:
+  regularization:
+    edge_floor: 5.0             # the floor raised to 5 rho_b g d at the outlet's edges over a
+                                # grain, and the shear rate's cell term: with both the hopper
+    shear_rate_resolution: 0.125  # walks to eps_hat 1e-6 at every half-angle 15 ... 75 deg on
+                                # this mesh and on the finest of the silo study (22.5 and 30
+                                # deg fail there without them); settings of this case, not
+                                # defaults (docs/decisions/orifice.md, "The edge floor and
+                                # the cell term together"; docs/silo/matrix_combo/).

@@ -6,8 +6,9 @@ Three round orifices D = 10, 15, 20 d on the coarse mesh of tests/test_silo.py (
 bulk cells, 1.25 mm along wall, floor and orifice), fill height H = 0.1 m. The free
 exponent n of W = A (D - k d)^n (A, k, n fitted, exact through 3 points) is the test: a
 planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. Measured
-(with the case's edge floor, ``solver.regularization.edge_floor: 5``): W = 0.02679,
-0.07871, 0.16918 kg/s, n = 2.67 (k = -0.03); with n = 5/2, C = 0.703, k = 0.81.
+(with the case's edge floor and cell term, ``solver.regularization.edge_floor: 5``,
+``shear_rate_resolution: 0.125``): W = 0.02661, 0.07814, 0.16849 kg/s, n = 2.71
+(k = -0.22); with n = 5/2, C = 0.701, k = 0.83.
 """
 
 from __future__ import annotations
@@ -83,15 +84,15 @@ def test_beverloo_exponent(runs):
 
 
 def test_shear_rate_cell_term_at_a_creeping_zone_edge(tmp_path):
-    """The case's round silo on its own mesh filled to H = 1.5 W, with the shear rate's cell
-    term (``solver.regularization.shear_rate_resolution: 0.125``): its eps walk passes the
-    edge of the stagnant zone, where the shear rate crosses zero inside cells, in one
-    attempt, mass in = out. Without the term (the default) this walk fails at eps_hat
-    7.5e-4 with its largest residuals at that edge (measured,
+    """The case's round silo on its own mesh filled to H = 1.5 W, with the case's shear rate
+    cell term (``solver.regularization.shear_rate_resolution: 0.125``): its eps walk passes
+    the edge of the stagnant zone, where the shear rate crosses zero inside cells, in one
+    attempt, mass in = out. Without the term (the schema's default) this walk fails at
+    eps_hat 1e-3 with its largest residuals at that edge (measured,
     docs/decisions/shear-rate-resolution.md)."""
     data = load_case(CASE).model_dump(mode="json")
+    assert data["solver"]["regularization"]["shear_rate_resolution"] == 0.125
     data["geometry"]["height"] = 1.5 * data["geometry"]["width"]
-    data["solver"]["regularization"]["shear_rate_resolution"] = 0.125
     data["solver"]["error_estimate"] = False
     data["output"] = {"vtk": False, "pictures": False, "profiles": []}
     summary = run_case(Case.model_validate(data), tmp_path)
