@@ -23,8 +23,9 @@ def command(*args: str, ranks: int = 1) -> list[str]:
     return [MPIRUN, "-n", str(ranks), *cli] if ranks > 1 else cli
 
 
-def granflow(*args: str, ranks: int = 1, timeout: float = 900) -> subprocess.CompletedProcess:
-    """Run `granflow <args>` to its end; its output captured as text."""
+def granflow(*args: str, ranks: int = 1, timeout: float = 300) -> subprocess.CompletedProcess:
+    """Run `granflow <args>` to its end, or fail after ``timeout`` seconds (a hung run);
+    its output captured as text."""
     return subprocess.run(command(*args, ranks=ranks), capture_output=True, text=True,
                           timeout=timeout, cwd=ROOT)
 

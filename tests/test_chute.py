@@ -208,7 +208,7 @@ def test_two_ranks_equal_one(runs, tmp_path):
     """`mpirun -n 2 granflow run` gives the serial results to 1e-8 relative."""
     case, summary, out = runs["W50d_25deg_slip"]
     case_file = save_case(case, tmp_path / "case.yaml")
-    result = granflow("run", str(case_file), "--out", str(tmp_path / "par"), ranks=2)
+    result = granflow("run", str(case_file), "--out", str(tmp_path / "par"), ranks=2, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     parallel = json.loads((tmp_path / "par" / "summary.json").read_text())
     assert parallel["ranks"] == 2 and parallel["dofs"] == summary["dofs"]

@@ -70,7 +70,7 @@ def test_validate_command_answers_0_or_2(tmp_path_factory, example):
     name, data, edits = example
     path = tmp_path_factory.mktemp("fuzz") / "case.yaml"
     path.write_text(yaml.safe_dump(data))
-    result = granflow("validate", str(path))
+    result = granflow("validate", str(path), timeout=180)
     assert result.returncode in (0, 2) and "Traceback" not in result.stderr, (edits,
                                                                              result.stderr)
 
@@ -83,7 +83,7 @@ def test_run_ends_with_a_reason(tmp_path_factory, example):
     name, data, edits = example
     folder = tmp_path_factory.mktemp("fuzzrun")
     (folder / "case.yaml").write_text(yaml.safe_dump(data))
-    result = granflow("run", str(folder / "case.yaml"), "--out", str(folder / "out"))
+    result = granflow("run", str(folder / "case.yaml"), "--out", str(folder / "out"), timeout=180)
     assert result.returncode in (0, 2, 3) and "Traceback" not in result.stderr, (
         name, edits, result.stderr[-2000:])
     word = {0: "converged ", 2: "error ", 3: "failed "}[result.returncode]

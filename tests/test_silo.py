@@ -261,7 +261,7 @@ def test_sweep_on_two_ranks(runs, tmp_path):
     case = runs[0.020][0]
     case_file = save_case(case, tmp_path / "silo.yaml")
     result = granflow("sweep", str(case_file), "--set", "top.surcharge=50,100",
-                      "--out", str(tmp_path / "sweep"), ranks=2)
+                      "--out", str(tmp_path / "sweep"), ranks=2, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     with (tmp_path / "sweep" / "sweep.csv").open() as stream:
         rows = list(csv.DictReader(stream))

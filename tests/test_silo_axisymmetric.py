@@ -124,7 +124,7 @@ def test_two_ranks_equal_one(runs, tmp_path):
     rank raises the floor at the same edge."""
     case, serial = runs[0.020]
     case_file = save_case(case, tmp_path / "round.yaml")
-    result = granflow("run", str(case_file), "--out", str(tmp_path / "run"), ranks=2)
+    result = granflow("run", str(case_file), "--out", str(tmp_path / "run"), ranks=2, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     parallel = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert parallel["ranks"] == 2 and parallel["status"] == "converged"

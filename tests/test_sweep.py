@@ -76,7 +76,7 @@ def test_product_order_and_invalid_values():
     ],
 )
 def test_cli_rejects_bad_settings(tmp_path, args, expected):
-    result = granflow("sweep", str(CHUTE), *args, "--out", str(tmp_path))
+    result = granflow("sweep", str(CHUTE), *args, "--out", str(tmp_path), timeout=900)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and expected in lines[0] and str(CHUTE) in lines[0]
@@ -108,7 +108,8 @@ def test_chute_sweep_one_and_two_ranks(tmp_path):
     tables = {}
     for ranks in (1, 2):
         out = tmp_path / f"ranks{ranks}"
-        result = granflow("sweep", str(case_file), "--set", setting, "--out", str(out), ranks=ranks)
+        result = granflow("sweep", str(case_file), "--set", setting, "--out", str(out),
+                          ranks=ranks, timeout=900)
         assert result.returncode == 0, result.stderr[-3000:]
         tables[ranks] = read_rows(out / "sweep.csv")
         assert len(tables[ranks]) == len(rates)
