@@ -30,3 +30,13 @@ output:
     - {name: axis, start: [0.0, 0.0], end: [0.0, 0.2], points: 401}
     - {name: mid, start: [0.0, 0.1], end: [0.05, 0.1], points: 201}
     - {name: throat, start: [0.0, 0.02], end: [0.02154700538, 0.02], points: 101}
+solver:
+  regularization:
+    edge_floor: 0.0           # no floor raised at the outlet's edge: with the default edge
+                              # floor (5) beside the cell term this cone at 30 deg fails in
+                              # its eps walk at eps_hat 0.093, just after the opening (line
+                              # search failures; 2.5 and 10 converge, so does a wall cell of
+                              # 1.3 mm, not 1.2 mm); with the cell term alone every
+                              # half-angle 15 ... 75 deg converges (measured,
+                              # docs/decisions/orifice.md, "The edge floor and the cell term
+                              # as defaults"). A setting of this case, a last resort.

@@ -29,14 +29,3 @@ output:
   profiles:
     - {name: orifice, start: [0.0, 0.0], end: [0.31325, 0.0], points: 101}
     - {name: axis, start: [0.0, 0.0], end: [0.0, 4.5], points: 451}
-solver:
-  regularization:
-    edge_floor: 5.0             # the floor raised to 5 rho_b g d at the orifice's edge over a
-                                # grain, and the shear rate's cell term: with both, all six
-    shear_rate_resolution: 0.125  # orifices converge on this mesh and on one sqrt(2) finer;
-                                # without them the 0.314 orifice's eps walk fails on both
-                                # (near eps_hat 8e-4, at the flowing channel's edge; measured,
-                                # docs/silo/matrix_combo/). Settings of this case, not
-                                # defaults: the coarse silo of tests/test_silo.py stalls with
-                                # them (docs/decisions/orifice.md, "The edge floor and the
-                                # cell term together").

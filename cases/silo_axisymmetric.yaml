@@ -38,15 +38,3 @@ solver:
                               # this mesh): the default 1 stalls the eps walk at 1.15e-3 here
                               # (line search failures, exit 3; measured). A last resort
                               # to get this case through, not a fix at the cause.
-    edge_floor: 5.0           # the floor raised to 5 rho_b g d at the orifice's edge, decaying
-                              # over a grain: without it D = 25 d and the orifice's finer
-                              # meshes stall at the opening's end (measured;
-                              # docs/decisions/orifice.md, "The orifice's edge floor").
-                              # A setting of this case, not a default: over the planar
-                              # scenes and the cone it stalls as many cells as it converges.
-    shear_rate_resolution: 0.125  # the shear rate's cell term, (0.125 h)^2 2 grad D : grad D
-                              # in |gamma_dot|_eps^2: resolves the stagnant zone's edge, where
-                              # the eps walk of this scene fails without it at H = 1.5 W and on
-                              # the sqrt(2) and 2x finer meshes (near eps_hat 1e-3; measured,
-                              # docs/decisions/shear-rate-resolution.md). O(h^2); -0.7 % on the
-                              # rate at D = 20 d. A setting of this case, as the edge floor.

@@ -308,27 +308,23 @@ class Regularization(_Strict):
         "its layer at the wall goes into tension; 0: no raised floor "
         "(docs/decisions/orifice.md, \"The free top's floor\")")
     edge_floor: Annotated[float, Field(ge=0)] = _field(
-        0.0, "at a free outlet's edges (where it meets a wall or floor) the pressure floor is "
+        5.0, "at a free outlet's edges (where it meets a wall or floor) the pressure floor is "
         "at least this times rho_b g l exp(-distance / l), l = `edge_floor_length`: the "
         "pressure jumps there from the outlet's 0 to the wall's load within one cell of any "
         "size, and the orifice's opening can stall in that cell; the layer spreads the jump "
-        "of p_+ over a grain-sized length. 0: no raised floor (the default: alone, 5 converges "
-        "as many cells of the silo matrix as it loses; with `shear_rate_resolution: 0.125` "
-        "80 of its 81 cells, set so by cases/sandglass.yaml, hopper.yaml and "
-        "silo_axisymmetric.yaml, but a coarse-bulk silo then stalls; "
-        "docs/decisions/orifice.md, \"The edge floor and the cell term together\")")
+        "of p_+ over a grain-sized length. With `shear_rate_resolution` it converges the "
+        "silo matrix's cells that either alone tips; 0: no raised floor "
+        "(docs/decisions/orifice.md, \"The edge floor and the cell term together\")")
     edge_floor_length: Positive = _field(
         1.0, "l of `edge_floor`, in grain diameters")
     shear_rate_resolution: Annotated[float, Field(ge=0)] = _field(
-        0.0, "scenes with a free outlet (silo, hopper, .msh): kappa_h of the cell term in "
+        0.125, "scenes with a free outlet (silo, hopper, .msh): kappa_h of the cell term in "
         "|gamma_dot|_eps^2 = 2 D:D + (kappa_h h)^2 2 grad D : grad D + eps^2, h the cell's "
         "diameter: it keeps the viscosity's peak where the shear rate crosses zero inside a "
         "cell (the edge of a creeping zone) resolved as eps falls, and changes a smooth "
-        "flow's |gamma_dot|^2 by O(h^2); 0.125 converges eps walks that fail near eps_hat "
-        "1e-3 at a stagnant zone's edge; 0 (off): the default, as alone over the whole silo "
-        "matrix it tips as many cells at the opening's end (with `edge_floor: 5` those "
-        "converge too: docs/decisions/orifice.md, \"The edge floor and the cell term "
-        "together\"); chutes never use it (docs/decisions/shear-rate-resolution.md)")
+        "flow's |gamma_dot|^2 by O(h^2); with `edge_floor` it converges eps walks that fail "
+        "near eps_hat 1e-3 at a stagnant zone's edge; 0: off; chutes never use it "
+        "(docs/decisions/shear-rate-resolution.md)")
     inertial_number_cap: Positive = _field(
         1.5, "I_max of the smooth cap I / (1 + (I/I_max)^8)^(1/8) on the inertial number fed to "
         "F^-1: where p vanishes (a free orifice) I grows without bound and phi(I) would turn "

@@ -7,6 +7,7 @@ import solver.environment  # noqa: F401  (MPI before dolfinx)
 from pathlib import Path
 
 import basix.ufl
+import dolfinx.mesh
 import numpy as np
 import ufl
 from dolfinx import fem, geometry, io
@@ -38,10 +39,23 @@ def write_vtk(path: Path, functions: list[fem.Function]) -> None:
         vtk.write_function(functions, 0.0)
 
 
+def _containing_cell(mesh: dolfinx.mesh.Mesh, cells: np.ndarray, point: np.ndarray) -> int:
+    """The cell of ``cells`` (those the point collides with, within dolfinx's tolerance)
+    nearest to ``point``: a point on a boundary facet also collides with the cells that
+    only touch it at a vertex within the tolerance, and evaluating there extrapolates a
+    steep field (the pressure beside a free outlet's p = 0) past its own cell."""
+    if len(cells) == 1:
+        return int(cells[0])
+    distances = geometry.squared_distance(mesh, mesh.topology.dim, cells,
+                                          np.tile(point, (len(cells), 1)))
+    return int(cells[np.argmin(distances)])
+
+
 def sample(functions: list[fem.Function], points: np.ndarray, comm: MPI.Comm) -> list[np.ndarray]:
     """Values of each function at 2D points, gathered on every rank (NaN outside the mesh).
 
-    Each point is evaluated by the lowest rank that owns a cell containing it.
+    Each point is evaluated by the lowest rank that owns a cell containing it, in the cell
+    nearest to it (``_containing_cell``).
     """
     mesh = functions[0].function_space.mesh
     xyz = np.zeros((len(points), 3))
@@ -50,7 +64,8 @@ def sample(functions: list[fem.Function], points: np.ndarray, comm: MPI.Comm) ->
     candidates = geometry.compute_collisions_points(tree, xyz)
     colliding = geometry.compute_colliding_cells(mesh, candidates, xyz)
     local = [i for i in range(len(points)) if len(colliding.links(i)) > 0]
-    cells = np.array([colliding.links(i)[0] for i in local], dtype=np.int32)
+    cells = np.array([_containing_cell(mesh, colliding.links(i), xyz[i]) for i in local],
+                     dtype=np.int32)
     found = np.full(len(points), comm.size, dtype=np.int32)
     found[local] = comm.rank
     owner = np.empty_like(found)

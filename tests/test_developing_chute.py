@@ -37,7 +37,8 @@ from solver.output import read_profile
 from solver.runs import chute_reference
 from solver.simulate import run_case
 
-ROOT = Path(__file__).resolve().parents[1]
+from granflow_cli import ROOT
+
 CASE = ROOT / "cases" / "chute_developing.yaml"
 
 

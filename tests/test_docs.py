@@ -1,10 +1,8 @@
 """docs/case-file.md is generated from the schema and must be current."""
 
-from pathlib import Path
-
 from solver.docs import markdown
 
-ROOT = Path(__file__).resolve().parents[1]
+from granflow_cli import ROOT
 
 
 def test_case_file_reference_is_current():

@@ -25,6 +25,7 @@ from solver.reference import exact_chute, quasistatic_chute
 from solver.runs import reference_profile
 
 from conftest import jop
+from granflow_cli import ROOT
 
 B = 0.025                       # half-width [m]
 LENGTH = 0.02
@@ -32,7 +33,6 @@ RHO_P = 2500.0
 U0 = 0.8                        # centreline speed of the synthetic solution [m/s]
 TAN25 = math.tan(math.radians(25.0))
 CHUTE = {"grain_diameter": 1e-3, "grain_density": RHO_P, "gravity": 9.81, "half_width": B}
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @functools.cache

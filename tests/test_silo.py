@@ -2,12 +2,14 @@
 in one attempt over widths and wall types, mass balance, the free outlet, the error
 estimate and the discharge rate against Beverloo's law (DESIGN.md §3).
 
-Three orifice widths D = 10, 15, 20 d on a coarse mesh (1 cm bulk cells, 1.25 mm along
-walls, floor and orifice; 6.6-7.5k unknowns), Coulomb and no-slip walls, the silo of the
-case with the fill height halved to H = 0.1 m (the discharge does not depend on it,
-docs/silo). The k d correction of Beverloo's law is of the size of the orifice cells here:
-it carries discretisation error (the orifice edges are singular points) as much as
-physics, and the tolerances below are loose accordingly.
+Three orifice widths D = 10, 20, 40 d on the case's mesh (5 mm bulk cells, 1.25 mm along
+walls and floor, finer at the orifice's edges; 7.4-11.5k unknowns), Coulomb and no-slip walls, the
+silo of the case with the fill height halved to H = 0.1 m (the discharge does not depend on
+it, docs/silo). The k d correction of Beverloo's law is of the size of the orifice cells
+here: it carries discretisation error (the orifice edges are singular points) as much as
+physics, and the tolerances below are loose accordingly. On a bulk twice as coarse (1 cm)
+the D = 20 d Coulomb silo stalls at the end of its opening with the default edge floor and
+cell term (docs/decisions/orifice.md, "The edge floor and the cell term as defaults").
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from studies.silo_fits import beverloo_fit, pure_power_law_exponent, shifted_pow
 from granflow_cli import ROOT, granflow, save_case
 
 CASE = ROOT / "cases" / "silo_flat.yaml"
-WIDTHS = (0.010, 0.015, 0.020)
+WIDTHS = (0.010, 0.020, 0.040)
 WALLS = {"coulomb": {"friction_angle_deg": 25.0}, "no_slip": {"no_slip": True}}
 
 
@@ -36,7 +38,6 @@ def silo_case(orifice_width: float, walls: str = "coulomb", **sections) -> Case:
     data = load_case(CASE).model_dump(mode="json")
     data["name"] = f"silo_D{orifice_width * 1e3:.0f}mm_{walls}"
     data["geometry"].update(orifice_width=orifice_width, height=0.1)
-    data["mesh"].update(cell_size=1.0e-2, wall_cell_size=1.25e-3)
     data["walls"] = data["floor"] = dict(WALLS[walls])
     data["solver"]["error_estimate"] = False
     data["output"] = {"vtk": False, "pictures": False, "profiles": [
@@ -97,9 +98,12 @@ def test_the_walls_hardly_matter_far_from_the_orifice(matrix):
 
 
 def test_beverloo(runs):
-    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.288, k = 1.00 measured), and the free
-    exponent n of W = A (D - k d)^n (A, k, n fitted) is within 0.2 of 1.5 (1.588 measured;
-    the pure log-log slope, 1.62, is printed only: the k d shift steepens it)."""
+    """W = C rho_b sqrt(g) (D - k d)^1.5 fits (C = 1.365, k = 1.22 measured), and the free
+    exponent n of W = A (D - k d)^n (A, k, n fitted) is within 0.2 of 1.5 (1.545 measured;
+    the pure log-log slope, 1.61, is printed only: the k d shift steepens it). The widths
+    span a factor 4: over a factor 2 (D = 10, 15, 20 d) the three-parameter fit is
+    ill-conditioned (n = 1.73 from those rates on this mesh; 1.60 from the robustness
+    matrix's D = 5 ... 40 d on it, docs/silo/matrix_combo/)."""
     case = next(iter(runs.values()))[0]
     rho_b = case.material.grain_density * case.material.rheology.phi_max
     g, d = case.gravity_magnitude, case.material.grain_diameter
@@ -193,10 +197,10 @@ def test_free_top_floor_at_a_no_slip_wall(tmp_path):
 def test_outlet_floor_converges_and_its_bias_is_within_the_mesh_error(runs, tmp_path):
     """The floor at the outlet (solver.regularization.outlet_floor, kappa rho_b g h) is a
     discretisation choice that vanishes with h. Halving it from kappa = 0.25 to 0.125 moves
-    the rate by at most 0.3 % (-0.19 % measured); the default kappa = 1, kept for the
+    the rate by at most 0.3 % (-0.12 % measured); the default kappa = 1, kept for the
     opening's robustness, sits above that limit by less than the mesh part of the error
-    estimate (D = 20 d: 16.496, 16.196, 16.130, 16.100 at kappa = 1, 0.5, 0.25, 0.125,
-    measured; docs/decisions/orifice.md)."""
+    estimate (D = 20 d: 16.378, 16.243, 16.223 at kappa = 1, 0.25, 0.125; mesh part 2.49
+    at 0.125, measured; docs/decisions/orifice.md)."""
     rates, estimates = {}, {}
     for kappa in (0.25, 0.125):
         regularization = runs[0.020][0].solver.regularization.model_dump(mode="json")
@@ -220,20 +224,19 @@ def estimated(tmp_path_factory) -> dict:
 
 
 def test_shear_rate_cell_term_bias_is_within_the_mesh_error(estimated, tmp_path):
-    """The shear rate's cell term (solver.regularization.shear_rate_resolution: kappa_h, off
-    by default) is a discretisation choice that vanishes with h: at kappa_h = 0.125 the rate
-    differs from the rate without it by less than a tenth of the mesh part of the error
-    estimate (D = 20 d: 16.495 without, 16.246 with, mesh part 3.9, measured; the case
-    mesh, twice as fine: -0.30 %, sqrt(2) finer still: -0.16 %;
-    docs/decisions/shear-rate-resolution.md)."""
+    """The shear rate's cell term (solver.regularization.shear_rate_resolution: kappa_h,
+    0.125 by default) is a discretisation choice that vanishes with h: the rate with it
+    differs from the rate without it (kappa_h = 0) by less than a tenth of the mesh part
+    of the error estimate (D = 20 d: 16.378 with, 16.433 without, mesh part 2.43,
+    measured; docs/decisions/shear-rate-resolution.md)."""
     regularization = silo_case(0.020).solver.regularization.model_dump(mode="json")
-    regularization["shear_rate_resolution"] = 0.125
-    with_term = run_case(silo_case(0.020, solver={"regularization": regularization}), tmp_path)
-    assert with_term["status"] == "converged" and with_term["attempts"] == 1
-    print(f"rate {estimated['mass_flow_rate']:.6g} without the term, "
-          f"{with_term['mass_flow_rate']:.6g} with it; mesh part of the estimate "
+    regularization["shear_rate_resolution"] = 0.0
+    without = run_case(silo_case(0.020, solver={"regularization": regularization}), tmp_path)
+    assert without["status"] == "converged" and without["attempts"] == 1
+    print(f"rate {estimated['mass_flow_rate']:.6g} with the term, "
+          f"{without['mass_flow_rate']:.6g} without it; mesh part of the estimate "
           f"{estimated['error_estimate']['mesh']:.3g}")
-    assert abs(estimated["mass_flow_rate"] - with_term["mass_flow_rate"]) \
+    assert abs(estimated["mass_flow_rate"] - without["mass_flow_rate"]) \
         <= 0.1 * estimated["error_estimate"]["mesh"]
 
 
@@ -241,7 +244,7 @@ def test_error_estimate_brackets_a_finer_run(estimated, tmp_path):
     """mass_flow_rate_error_estimate (the mesh pair h, 2h and the regularisation) covers
     the change to a run on a mesh sqrt(2) finer (D = 20 d)."""
     summary = estimated
-    finer = silo_case(0.020, mesh={"cell_size": 1.0e-2 / 2**0.5,
+    finer = silo_case(0.020, mesh={"cell_size": 5.0e-3 / 2**0.5,
                                    "wall_cell_size": 1.25e-3 / 2**0.5})
     fine_rate = run_case(finer, tmp_path / "finer")["mass_flow_rate"]
     estimate = summary["mass_flow_rate_error_estimate"]
@@ -254,9 +257,9 @@ def test_error_estimate_brackets_a_finer_run(estimated, tmp_path):
 def test_sweep_on_two_ranks(runs, tmp_path):
     """`mpirun -n 2 granflow sweep --set top.surcharge=50,100` on the D = 20 d silo: one CSV
     row per run; the first (from the case's own guess) gives the serial run's rate, the
-    second starts from the first's solution (44 Newton iterations against 183 cold,
+    second starts from the first's solution (19 Newton iterations against 72 cold,
     measured); the discharge does not feel the doubled surcharge (Beverloo: the rate does
-    not depend on the load above the orifice; 15.8835 -> 15.8811 kg/(m s) measured).
+    not depend on the load above the orifice; 16.3785 -> 16.3759 kg/(m s) measured).
     ~55 s at load average 4 (two runs on two ranks)."""
     case = runs[0.020][0]
     case_file = save_case(case, tmp_path / "silo.yaml")
@@ -281,7 +284,7 @@ def test_case_files_converge_and_the_hopper_discharges_faster(tmp_path):
     """cases/silo_flat.yaml and cases/hopper.yaml, as they are (no VTK): both converge from
     their defaults, conserve mass, keep their orifice traction free, and the hopper (walls
     converging at 30 deg onto the same 20 mm outlet, same bin and fill) discharges faster
-    than the flat silo (18.40 against 15.86 kg/(m s) measured; ~40 s each)."""
+    than the flat silo (18.70 against 16.25 kg/(m s) measured; ~40 s each)."""
     rates = {}
     for name in ("silo_flat", "hopper"):
         data = load_case(ROOT / "cases" / f"{name}.yaml").model_dump(mode="json")

@@ -2,11 +2,11 @@
 balance in kg/s for the whole circle, and the discharge's exponent against Beverloo's 3D
 law W = C rho_b sqrt(g) (D - k d)^(5/2) (DESIGN.md §3).
 
-Three round orifices D = 10, 15, 20 d on the coarse mesh of tests/test_silo.py (1 cm
-bulk cells, 1.25 mm along wall, floor and orifice), fill height H = 0.1 m. The free
+Three round orifices D = 10, 15, 20 d on a coarse mesh (1 cm bulk cells, 1.25 mm along
+wall and floor, finer at the orifice's edges), fill height H = 0.1 m. The free
 exponent n of W = A (D - k d)^n (A, k, n fitted, exact through 3 points) is the test: a
 planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. Measured
-(with the case's edge floor and cell term, ``solver.regularization.edge_floor: 5``,
+(with the default edge floor and cell term, ``solver.regularization.edge_floor: 5``,
 ``shear_rate_resolution: 0.125``): W = 0.02661, 0.07814, 0.16849 kg/s, n = 2.71
 (k = -0.22); with n = 5/2, C = 0.701, k = 0.83.
 """
@@ -84,14 +84,14 @@ def test_beverloo_exponent(runs):
 
 
 def test_shear_rate_cell_term_at_a_creeping_zone_edge(tmp_path):
-    """The case's round silo on its own mesh filled to H = 1.5 W, with the case's shear rate
-    cell term (``solver.regularization.shear_rate_resolution: 0.125``): its eps walk passes
-    the edge of the stagnant zone, where the shear rate crosses zero inside cells, in one
-    attempt, mass in = out. Without the term (the schema's default) this walk fails at
-    eps_hat 1e-3 with its largest residuals at that edge (measured,
+    """The case's round silo on its own mesh filled to H = 1.5 W, with the shear rate's
+    cell term (``solver.regularization.shear_rate_resolution``, 0.125 by default): its eps
+    walk passes the edge of the stagnant zone, where the shear rate crosses zero inside
+    cells, in one attempt, mass in = out. Without the term this walk failed at eps_hat 1e-3
+    with its largest residuals at that edge (measured with the edge floor alone,
     docs/decisions/shear-rate-resolution.md)."""
     data = load_case(CASE).model_dump(mode="json")
-    assert data["solver"]["regularization"]["shear_rate_resolution"] == 0.125
+    assert data["solver"]["regularization"]["shear_rate_resolution"] > 0
     data["geometry"]["height"] = 1.5 * data["geometry"]["width"]
     data["solver"]["error_estimate"] = False
     data["output"] = {"vtk": False, "pictures": False, "profiles": []}
@@ -101,10 +101,11 @@ def test_shear_rate_cell_term_at_a_creeping_zone_edge(tmp_path):
 
 
 def test_edge_floor_at_a_wide_orifice(tmp_path):
-    """The floor raised at the orifice's edge (``solver.regularization.edge_floor``) sits at
-    the edge (r, z) = (D/2, 0), where the orifice meets the floor, not where it meets the
-    axis; with it D = 30 d on the coarse mesh converges in one attempt over the whole eps
-    walk, mass in = out. With ``edge_floor: 0`` this walk fails at eps_hat 0.0866 (line
+    """The floor raised at the orifice's edge (``solver.regularization.edge_floor``, 5 by
+    default) sits at the edge (r, z) = (D/2, 0), where the orifice meets the floor, not
+    where it meets the axis; with it D = 30 d on the coarse mesh converges in one attempt
+    over the whole eps walk, mass in = out. With ``edge_floor: 0`` this walk failed at
+    eps_hat 0.0866 without the cell term (line
     search failures; measured, docs/decisions/orifice.md, "The orifice's edge floor")."""
     case = round_silo(0.030)
     scene = build_scene(case, MPI.COMM_WORLD)

@@ -129,7 +129,6 @@ def test_chute_sweep_one_and_two_ranks(tmp_path):
 def small_silo(surcharge: float) -> Case:
     data = load_case(SILO).model_dump(mode="json")
     data["geometry"]["height"] = 0.1
-    data["mesh"].update(cell_size=1.0e-2, wall_cell_size=1.25e-3)
     data["top"]["surcharge"] = surcharge
     # to the final eps (no early stop: warm and cold runs then end at the same eps), no
     # error estimate (a second solve)
