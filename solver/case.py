@@ -308,13 +308,14 @@ class Regularization(_Strict):
         "its layer at the wall goes into tension; 0: no raised floor "
         "(docs/decisions/orifice.md, \"The free top's floor\")")
     edge_floor: Annotated[float, Field(ge=0)] = _field(
-        5.0, "at a free outlet's edges (where it meets a wall or floor) the pressure floor is "
-        "at least this times rho_b g l exp(-distance / l), l = `edge_floor_length`: the "
-        "pressure jumps there from the outlet's 0 to the wall's load within one cell of any "
-        "size, and the orifice's opening can stall in that cell; the layer spreads the jump "
-        "of p_+ over a grain-sized length. With `shear_rate_resolution` it converges the "
-        "silo matrix's cells that either alone tips; 0: no raised floor "
-        "(docs/decisions/orifice.md, \"The edge floor and the cell term together\")")
+        5.0, "at a free outlet's edges with the `floor` boundary (a silo's orifice; not a "
+        "hopper's converging walls) the pressure floor is at least this times rho_b g l "
+        "exp(-distance / l), l = `edge_floor_length`: the pressure jumps there from the "
+        "outlet's 0 to the floor's load within one cell of any size, and the orifice's "
+        "opening can stall in that cell; the layer spreads the jump of p_+ over a "
+        "grain-sized length. With `shear_rate_resolution` it converges the silo matrix's "
+        "cells that either alone tips; 0: no raised floor (docs/decisions/orifice.md, \"The "
+        "edge floor and the cell term together\", \"The edge floor at the floor only\")")
     edge_floor_length: Positive = _field(
         1.0, "l of `edge_floor`, in grain diameters")
     shear_rate_resolution: Annotated[float, Field(ge=0)] = _field(

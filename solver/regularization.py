@@ -25,8 +25,8 @@ and at a free outlet p_floor is tied to the outlet's cells (``solver.scenes``), 
 the layer spans about one cell and vanishes with it (docs/decisions/orifice.md). A free
 top has the same layer, where its pressure falls to the surcharge; there the floor is
 raised to the top's own cell size, in a layer as thick (``FloorLayer``). At an outlet's
-edge, where it meets a wall, the pressure jumps from 0 to the wall's load; there the floor
-is raised over a length of about a grain (``FloorLayer``, ``corners_with``).
+edge, where it meets the floor, the pressure jumps from 0 to the floor's load; there the
+floor is raised over a length of about a grain (``FloorLayer``, ``corners_with``).
 
 The regularisation parameters are dimensionless in the case file (``Scales``):
 eps = eps_hat sqrt(|g|/d), eps_u = eps_u_hat sqrt(|g| d), p_floor = p_floor_hat rho_p |g| d.
@@ -97,8 +97,8 @@ class FloorLayer:
     fraction of the top's cells, its p_+ and viscosity collapse and the orifice's opening
     stalls there (docs/decisions/orifice.md, "The free top's floor").
 
-    Why, at a free outlet's edge (its corners with the walls): the pressure jumps there
-    from the outlet's p = 0 to the wall's load within one cell, whatever the cell's size,
+    Why, at a free outlet's edge (its corners with the floor): the pressure jumps there
+    from the outlet's p = 0 to the floor's load within one cell, whatever the cell's size,
     and the orifice's opening stalled in that cell; the layer resolves the jump of p_+ over
     a physical length instead (docs/decisions/orifice.md, "The orifice's edge floor")."""
 

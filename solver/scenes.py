@@ -200,18 +200,22 @@ def free_top_floors(case: Case, scene: Scene, scene_floor: float) -> tuple[Floor
 
 def outlet_edge_floors(case: Case, scene: Scene, scene_floor: float
                        ) -> tuple[FloorLayer, ...]:
-    """The floor at each free outlet's edges (its corners with the walls):
-    ``solver.regularization.edge_floor`` times rho_b |g| l, l = ``edge_floor_length``
-    grain diameters, decaying over l, for the reason ``FloorLayer`` gives. Only layers
-    above ``scene_floor`` [rho_p |g| d] are kept."""
+    """The floor at each free outlet's edges with the scene's floor (the wall beside a
+    silo's orifice, collinear with it): ``solver.regularization.edge_floor`` times
+    rho_b |g| l, l = ``edge_floor_length`` grain diameters, decaying over l, for the reason
+    ``FloorLayer`` gives. The floor carries the bin's load up to the orifice's edge, where
+    p jumps to 0; a hopper's converging walls carry a stress that falls towards their
+    outlet (the radial stress field, sigma ~ distance from the apex), and there the layer
+    tipped the opening of hoppers at half-angles it was not tuned on (docs/decisions/
+    orifice.md, "The edge floor at the floor only"). Only layers above ``scene_floor``
+    [rho_p |g| d] are kept."""
     r, d = case.solver.regularization, case.material.grain_diameter
     length = r.edge_floor_length * d
     floor_hat = _cell_floor(case, r.edge_floor, length)
-    walls = tuple(n for n, bc in scene.boundary_conditions.items()
-                  if isinstance(bc, (CoulombWall, NoSlipWall)))
-    if floor_hat <= scene_floor or not walls:
+    floor = scene.boundary_conditions.get("floor")
+    if floor_hat <= scene_floor or not isinstance(floor, (CoulombWall, NoSlipWall)):
         return ()
-    return tuple(FloorLayer(name, floor_hat, length, corners_with=walls)
+    return tuple(FloorLayer(name, floor_hat, length, corners_with=("floor",))
                  for name in scene.free_outlets)
 
 

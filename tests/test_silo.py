@@ -19,9 +19,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 from solver.case import Case, load_case
 from solver.output import read_profile
+from solver.scenes import build_scene, outlet_edge_floors, outlet_pressure_floor
 from solver.simulate import run_case
 from studies.silo_fits import beverloo_fit, pure_power_law_exponent, shifted_power_law_fit
 
@@ -131,6 +133,22 @@ def test_free_outlet_carries_no_pressure(matrix):
         scale = rho_b * case.gravity_magnitude * case.geometry.height
         assert np.max(np.abs(profile["pressure"])) <= 1e-12 * scale
         assert np.all(profile["u_y"][:-1] < 0)
+
+
+def test_edge_floor_only_where_the_orifice_meets_the_floor():
+    """The edge floor's layer (``solver.regularization.edge_floor``) sits where a silo's
+    orifice meets the floor, (D/2, 0) on the half domain; a hopper, whose outlet meets its
+    converging walls, gets none (docs/decisions/orifice.md, "The edge floor at the floor
+    only")."""
+    silo = silo_case(0.020)
+    scene = build_scene(silo, MPI.COMM_WORLD)
+    (layer,) = outlet_edge_floors(silo, scene, outlet_pressure_floor(silo, scene))
+    assert layer.boundary == "orifice" and layer.corners_with == ("floor",)
+    assert np.allclose(scene.domain.corners("orifice", ("floor",)), [[0.010, 0.0]],
+                       rtol=0, atol=1e-12)
+    hopper = load_case(ROOT / "cases" / "hopper.yaml")
+    scene = build_scene(hopper, MPI.COMM_WORLD)
+    assert outlet_edge_floors(hopper, scene, outlet_pressure_floor(hopper, scene)) == ()
 
 
 def test_free_top_without_surcharge(tmp_path):
@@ -284,7 +302,7 @@ def test_case_files_converge_and_the_hopper_discharges_faster(tmp_path):
     """cases/silo_flat.yaml and cases/hopper.yaml, as they are (no VTK): both converge from
     their defaults, conserve mass, keep their orifice traction free, and the hopper (walls
     converging at 30 deg onto the same 20 mm outlet, same bin and fill) discharges faster
-    than the flat silo (18.70 against 16.25 kg/(m s) measured; ~40 s each)."""
+    than the flat silo (18.69 against 16.25 kg/(m s) measured; ~40 s each)."""
     rates = {}
     for name in ("silo_flat", "hopper"):
         data = load_case(ROOT / "cases" / f"{name}.yaml").model_dump(mode="json")
