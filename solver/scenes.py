@@ -206,9 +206,9 @@ def outlet_edge_floors(case: Case, scene: Scene, scene_floor: float
     ``FloorLayer`` gives. The floor carries the bin's load up to the orifice's edge, where
     p jumps to 0; a hopper's converging walls carry a stress that falls towards their
     outlet (the radial stress field, sigma ~ distance from the apex), and there the layer
-    tipped the opening of hoppers at half-angles it was not tuned on (docs/decisions/
-    orifice.md, "The edge floor at the floor only"). Only layers above ``scene_floor``
-    [rho_p |g| d] are kept."""
+    made hoppers fail at half-angles outside the tuning matrix, in the opening and in the
+    eps walk (docs/decisions/orifice.md, "The edge floor at the floor only"). Only layers
+    above ``scene_floor`` [rho_p |g| d] are kept."""
     r, d = case.solver.regularization, case.material.grain_diameter
     length = r.edge_floor_length * d
     floor_hat = _cell_floor(case, r.edge_floor, length)
