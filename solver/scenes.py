@@ -212,8 +212,7 @@ def outlet_edge_floors(case: Case, scene: Scene, scene_floor: float
     r, d = case.solver.regularization, case.material.grain_diameter
     length = r.edge_floor_length * d
     floor_hat = _cell_floor(case, r.edge_floor, length)
-    floor = scene.boundary_conditions.get("floor")
-    if floor_hat <= scene_floor or not isinstance(floor, (CoulombWall, NoSlipWall)):
+    if floor_hat <= scene_floor or "floor" not in scene.boundary_conditions:
         return ()
     return tuple(FloorLayer(name, floor_hat, length, corners_with=("floor",))
                  for name in scene.free_outlets)

@@ -19,9 +19,10 @@ one at a time. Groups:
 - ``round``: cases/silo_axisymmetric.yaml (issue 14): outlets D = 6 ... 30 d on the case
   mesh (Beverloo's 3D law), D = 20 d on meshes sqrt(2) and 2 times finer, fill heights
   H = 1 ... 3 silo diameters, and the planar cases/silo_flat.yaml on the same mesh (cost);
-- ``round_mesh``: the round silo at D = 20 d with the shear rate's cell term (0.125) on
-  orifice, floor and wall cells 1.25 mm / sqrt(2)^k, k = 0 ... 4, the bulk at 5 mm, and on
-  the case mesh with its outlet floor halved and doubled (kappa 0.75, 3; the case: 1.5);
+- ``round_mesh``: the round silo at D = 20 d (the shear rate's cell term, 0.125, was an
+  override here until it became the default in session 16) on orifice, floor and wall
+  cells 1.25 mm / sqrt(2)^k, k = 0 ... 4, the bulk at 5 mm, and on the case mesh with its
+  outlet floor halved and doubled (kappa 0.75, 3; the case: 1.5);
   ``planar_mesh``: cases/silo_flat.yaml on the same meshes;
 - ``cone``: cases/hopper_conical.yaml at half-angles 15 ... 75 deg, with the case's
   accuracy stop (walked to eps_hat = 1e-6, 15 ... 30 deg stalled near 1e-3, session 6).
@@ -108,13 +109,12 @@ def round_silo() -> list[tuple[str, str, dict]]:
 
 
 ORIFICE_CELL_SIZES = tuple(1.25e-3 / 2 ** (k / 2) for k in range(5))    # 1.25 ... 0.3125 mm
-CELL_TERM = {"solver.regularization.shear_rate_resolution": 0.125}
 
 
 def orifice_cells(prefix: str, case: str) -> list[tuple[str, str, dict]]:
     """``case`` at D = 20 d on walls, floor and orifice of ORIFICE_CELL_SIZES (bulk 5 mm)."""
     return [(f"{prefix}_wall{1e3 * h:.3g}mm", case,
-             {**QUIET, **CELL_TERM, "mesh.wall_cell_size": h, "solver.time_limit_s": 1800.0})
+             {**QUIET, "mesh.wall_cell_size": h, "solver.time_limit_s": 1800.0})
             for h in ORIFICE_CELL_SIZES]
 
 
@@ -123,7 +123,7 @@ def round_mesh() -> list[tuple[str, str, dict]]:
     case = "cases/silo_axisymmetric.yaml"
     return orifice_cells("round_mesh", case) + [
         (f"round_mesh_floor{kappa:g}", case,
-         {**QUIET, **CELL_TERM, "solver.regularization.outlet_floor": kappa})
+         {**QUIET, "solver.regularization.outlet_floor": kappa})
         for kappa in (0.75, 3.0)]
 
 
