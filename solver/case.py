@@ -405,6 +405,13 @@ class LoadContinuation(_Strict):
         0.1, "silos and hoppers: eps_hat at which the orifice is opened (the walk starts there "
         "if it is above continuation.start); the material creeps more there and the opening "
         "is smoother (docs/decisions/opening.md)")
+    opening_last_step_floors: Positive | None = _field(
+        None, "silos and hoppers: null, the step control alone; K, no step of the orifice's "
+        "opening goes more than half of the remaining way while its stress is above K outlet "
+        "pressure floors, and below the next step sets it to 0. K = 4 opened the hopper and "
+        "cone cells of the silo matrix in ~30 % fewer Newton iterations, but failed four of "
+        "its 81 cells where the default fails one, halving into folds that a long step "
+        "passes (docs/decisions/opening.md, \"The end of the opening\")")
     surcharge_eps_hat: Positive = _field(
         1.0e-4, "developing chute: eps_hat at which the surcharge is walked (the plug is "
         "rigid there; at larger eps it creeps in the ill-posed range and Newton stalls)")

@@ -131,6 +131,15 @@ class LoadPath:
     steps: LoadSteps
     label: str = "load"
     eps_hat: float | None = None
+    last_step: float | None = None
+    """None: the step control alone; a load change: above it from the end, no step goes
+    more than half of the remaining way, and the last step is at most this change (a
+    silo's orifice: ``solver.guess.orifice_load_path``)."""
+
+    def halve_until(self) -> float | None:
+        """``last_step`` in t (``solver.continuation.StepPolicy.halve_until``)."""
+        span = max(abs(b - a) for a, b in zip(self.start, self.end, strict=True))
+        return None if self.last_step is None or span == 0 else self.last_step / span
 
     def set(self, t: float) -> None:
         for constant, a, b in zip(self.constants, self.start, self.end, strict=True):

@@ -5,8 +5,12 @@ a load path) through a sequence of solves, each started from the last converged 
 
 * each step starts from a secant predictor, linear in the parameter's ``coordinate``,
   through the last two converged states (an ``anchor`` may stand in for the first);
+* while the end is more than ``halve_until`` away (None: never), a step goes at most half
+  of the remaining way; once within it, the next step goes to the end, once from each
+  position (a load path whose state changes fastest at its end, with folds close to it
+  that a step over them avoids);
 * a failed step is undone (the last converged state restored) and retried with the step
-  times ``shrink``; a step that took at most ``easy_iterations`` grows the next one by
+  it took times ``shrink``; a step that took at most ``easy_iterations`` grows the next one by
   ``grow``, up to ``max_step``; below ``min_step`` the walk gives up;
 * if nothing has converged yet, the start backs off by ``backoff`` (to negative
   positions: a larger eps), at most ``max_backoff``;
@@ -83,6 +87,7 @@ class StepPolicy:
     max_stages: int
     predictor: bool
     time_limit_s: float
+    halve_until: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,8 +120,15 @@ class _Walk:
         self.history: list[tuple[float, State]] = []
         self.anchor: list[tuple[float, State]] = []
         self.last_failure: Outcome | None = None
+        self.jumped_from: float | None = None     # where the last step to the end started
 
     def trial_after_success(self) -> float:
+        remaining, near = self.parameter.end - self.position, self.policy.halve_until
+        if near is not None and remaining > near:
+            return self.position + min(self.step, remaining / 2)
+        if near is not None and self.jumped_from != self.position:
+            self.jumped_from = self.position
+            return self.parameter.end
         return min(self.parameter.end, self.position + self.step)
 
     def converged(self, trial: float, outcome: Outcome) -> None:
@@ -140,7 +152,7 @@ class _Walk:
                 return None, (f"no convergence from the initial state up to "
                               f"{describe(trial + policy.backoff)} ({outcome.reason_text})")
             return trial, ""
-        self.step = min(self.step, self.parameter.end - self.position) * policy.shrink
+        self.step = (trial - self.position) * policy.shrink
         if self.step < policy.min_step:
             return None, (f"continuation step below {policy.min_step:.3g}"
                           f"{self.parameter.step_unit} at {describe(self.position)} "

@@ -199,13 +199,6 @@ class GranularForms:
     def regularization(self) -> tuple[float, float]:
         return float(self.constants["eps_hat"].value), float(self.constants["eps_u_hat"].value)
 
-    def finish_load_path(self) -> None:
-        """Put the load path's loads at their end (t = 1) and drop the path: the state is
-        a solution of the case's own loads."""
-        if self.load_path is not None:
-            self.load_path.set(1.0)
-            self.load_path = None
-
     def assemble_mass_flux(self, boundary: str) -> float:
         """int rho u.n over ``boundary`` [kg/(m s)], summed over ranks."""
         local = fem.assemble_scalar(fem.form(self.mass_flux[boundary]))

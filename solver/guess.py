@@ -102,13 +102,25 @@ def orifice_load_path(case: Case, forms: GranularForms, floor_pressure: float
     orifice, Newton meets the singular orifice edges (Coulomb floor against a free
     boundary) and the vanishing pressure along the orifice with a state at rest, and
     stalls at every eps.
+
+    The state changes fastest as the stress goes to 0: over the silo matrix, steps
+    straight to 0 from a quarter, an eighth, a sixteenth of the start failed after ~25
+    iterations each (a quarter of all its iterations), while steps that halve the stress
+    converge in ~5. With ``opening_last_step_floors`` K, no step goes more than half of
+    the remaining way while the stress is above K outlet pressure floors
+    (``LoadPath.last_step``); then it is set to 0. Not the default: halving meets folds
+    that a long step passes (docs/decisions/opening.md, "The end of the opening").
     """
     name = next((n for n in ("orifice", "outlet") if n in forms.boundary_constants), None)
     if name is None or floor_pressure <= 0:
         return None
+    opening = case.solver.load_continuation
+    outlet_floor = float(forms.constants["pressure_floor_hat"].value) * forms.scales.stress
     return LoadPath(constants=[forms.boundary_constants[name]], start=[floor_pressure],
                     end=[0.0], steps=LoadSteps.from_case(case), label=f"{name} stress",
-                    eps_hat=case.solver.load_continuation.opening_eps_hat)
+                    eps_hat=opening.opening_eps_hat,
+                    last_step=None if opening.opening_last_step_floors is None
+                    else opening.opening_last_step_floors * outlet_floor)
 
 
 def developing_chute_load_path(case: Case, forms: GranularForms,

@@ -348,7 +348,7 @@ class ContinuationSolver:
         policy = dataclasses.replace(
             self.schedule.policy, first_step=path.steps.first_step, max_step=path.steps.max_step,
             min_step=path.steps.min_step, max_stages=path.steps.max_stages, backoff=0.0,
-            max_backoff=0.0)
+            max_backoff=0.0, halve_until=path.halve_until())
         return walk(_Stages(self.snes, stages, counts, on_stage, parameter), parameter, policy,
                     start_converged=True)
 

@@ -100,6 +100,36 @@ def test_easy_steps_grow_up_to_max_step():
     assert np.diff(toy.trials) == pytest.approx([0.25, 0.5, 1.0, 1.0, 0.25])
 
 
+def test_the_end_is_approached_by_halving_the_remaining_way():
+    """With halve_until, no step goes more than half of the remaining way while the end is
+    farther than halve_until; within it the step control alone reaches the end."""
+    toy = Toy(radius=100.0)
+    walk(toy, Line(toy, 0.0, 1.0), policy(first_step=0.25, max_step=1.0, halve_until=0.1))
+    assert toy.trials == pytest.approx([0.0, 0.25, 0.625, 0.8125, 0.90625, 1.0])
+
+
+def test_within_reach_of_the_end_each_position_tries_the_end_once():
+    """Within halve_until of the end, the first trial from each converged position is the
+    end itself; after it fails, the step control goes on from there with smaller steps,
+    and no failed trial is tried again from the same position."""
+    toy = Toy(radius=0.05)
+    toy.x = 0.25
+    walk(toy, Line(toy, 0.5, 1.0), policy(first_step=0.25, halve_until=0.3, min_step=1 / 256))
+    assert toy.converged[-1] and toy.trials[-1] == 1.0
+    position, tried = 0.5, set()
+    for trial, ok in zip(toy.trials[1:], toy.converged[1:]):
+        assert (position, trial) not in tried
+        tried.add((position, trial))
+        if ok:
+            position = trial
+    starts = [0.5] + [t for t, ok in zip(toy.trials[1:], toy.converged[1:]) if ok][:-1]
+    for start in starts:
+        later = [t for (p, t) in tried if p == start]
+        if 1.0 - start <= 0.3 + 1e-12:
+            assert 1.0 in later, start
+    assert len(starts) > 2 and any(not ok for ok in toy.converged)
+
+
 def test_failures_halve_the_step():
     toy = Toy(radius=0.3)
     toy.x = 1.0

@@ -151,6 +151,30 @@ def test_edge_floor_only_where_the_orifice_meets_the_floor():
     assert outlet_edge_floors(hopper, scene, outlet_pressure_floor(hopper, scene)) == ()
 
 
+@pytest.mark.xfail(strict=True, reason="a hopper's outlet edge has more than one discrete "
+                   "solution (docs/decisions/opening.md, \"The end of the opening\")")
+def test_the_hoppers_rate_does_not_depend_on_the_opening_path(tmp_path):
+    """cases/hopper.yaml opened two ways, by the step control alone (the default) and by
+    halving steps (``opening_last_step_floors: 4``), should end at the same discharge rate
+    at the same eps. It does not: 18.688 and 18.829 kg/(m s) at eps_hat 1e-3 (18.687 and
+    18.827 at 1e-6), the fields differing within 1 mm of the outlet's edge. The edge floor
+    at the hopper's outlet/wall corner makes them equal (18.6997 by three paths) but fails
+    the hopper at 32.5, 35 and 52.5 deg; strict: when this passes, the known defect is gone
+    and the mark must go."""
+    rates = []
+    for floors in (None, 4.0):
+        data = load_case(ROOT / "cases" / "hopper.yaml").model_dump(mode="json")
+        data["solver"].update(accuracy=None, error_estimate=False)
+        data["solver"]["regularization"]["shear_rate_eps"] = 1e-3
+        if floors is not None:
+            data["solver"]["load_continuation"]["opening_last_step_floors"] = floors
+        data["output"] = {"vtk": False, "pictures": False, "profiles": []}
+        summary = run_case(Case.model_validate(data), tmp_path / f"floors_{floors}")
+        assert summary["status"] == "converged" and summary["attempts"] == 1
+        rates.append(summary["mass_flow_rate"])
+    assert rates[1] == pytest.approx(rates[0], rel=1e-6)
+
+
 def test_free_top_without_surcharge(tmp_path):
     """A free top (surcharge 0) over a wide orifice (D = 40 d, Coulomb walls) with
     ``top.pressure_imposed``: p = 0 imposed like the orifice's, so it cannot turn negative
