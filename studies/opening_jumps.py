@@ -30,7 +30,8 @@ def jumps(stages: list[dict]) -> dict:
             attempts.append(f"{1 - position:.4g}:{'ok' if converged else 'failed'}:{iterations}")
         if converged:
             position = t
-    return {"end_attempts": " ".join(attempts), "failed_attempts": len(attempts) - 1,
+    failed = sum(attempt.split(":")[1] == "failed" for attempt in attempts)
+    return {"end_attempts": " ".join(attempts), "failed_attempts": failed,
             "opening_iterations": total, "failed_stage_iterations": wasted}
 
 

@@ -102,7 +102,7 @@ def test_easy_steps_grow_up_to_max_step():
 
 def test_the_end_is_approached_by_halving_the_remaining_way():
     """With halve_until, no step goes more than half of the remaining way while the end is
-    farther than halve_until; within it the step control alone reaches the end."""
+    farther than halve_until; from within it the next step goes to the end."""
     toy = Toy(radius=100.0)
     walk(toy, Line(toy, 0.0, 1.0), policy(first_step=0.25, max_step=1.0, halve_until=0.1))
     assert toy.trials == pytest.approx([0.0, 0.25, 0.625, 0.8125, 0.90625, 1.0])
