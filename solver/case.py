@@ -327,10 +327,13 @@ class Regularization(_Strict):
         "near eps_hat 1e-3 at a stagnant zone's edge; 0: off; chutes never use it "
         "(docs/decisions/shear-rate-resolution.md)")
     inertial_number_cap: Positive = _field(
-        1.5, "I_max of the smooth cap I / (1 + (I/I_max)^8)^(1/8) on the inertial number fed to "
-        "F^-1: where p vanishes (a free orifice) I grows without bound and phi(I) would turn "
-        "negative; 1.5 keeps phi >= phi_max - 1.5 (phi_max - phi_min) and changes dense flow "
-        "(I ~ 0.1) by 1e-9")
+        3.0, "I_max of the smooth cap I / (1 + (I/I_max)^8)^(1/8) on the inertial number fed to "
+        "F^-1: where p vanishes (a free outlet) I grows without bound and phi(I) would turn "
+        "negative; the cap keeps phi >= F^-1(I_max) (pouliquen: phi_max - I_max (phi_max - "
+        "phi_min)), which must be positive, and changes dense flow (I ~ 0.1) by (I/I_max)^8 / 8, "
+        "below 1e-9. At 1.5 (sessions 1-17) and 2 a hopper's outlet edge had more than one "
+        "discrete solution; at 3 and above the rate is unique and falls slowly with the cap "
+        "(docs/decisions/inertial-number-cap.md)")
 
 
 class Continuation(_Strict):
@@ -715,11 +718,29 @@ def physical_checks(case: Case) -> tuple[list[str], list[str]]:
         elif wall.tan_delta <= rheology.G_jammed:
             warnings.append(f"{where}: tan(delta) = {wall.tan_delta:.4g} <= mu_s = "
                             f"{rheology.G_jammed:.4g}: the material slides as a plug, unsheared")
+    errors += _cap_checks(case, rheology)
     geometry = case.geometry
     errors += _alignment_checks(case)
     if geometry.kind != "msh":
         _mesh_checks(case, errors, warnings)
     return errors, warnings
+
+
+def _cap_checks(case: Case, rheology: Rheology) -> list[str]:
+    """The solid fraction at the inertial number's cap, F^-1(I_max), the least the forms
+    can reach where p vanishes, must be positive (rho = rho_p phi divides nothing, but a
+    negative density reverses the mass flux)."""
+    if rheology.F_inverse_source is None:
+        return []
+    cap = case.solver.regularization.inertial_number_cap
+    with np.errstate(all="ignore"):
+        phi = float(rheology.F_inverse(np.float64(cap)))
+        empty = float(rheology.F(np.float64(0.0)))    # the inertial number at phi = 0
+    if np.isfinite(phi) and phi > 0:
+        return []
+    return [f"solver.regularization.inertial_number_cap: the solid fraction at the cap "
+            f"I_max = {cap:g} is F^-1(I_max) = {phi:.3g}, not positive: set the cap below "
+            f"F(0) = {empty:.3g}"]
 
 
 def _mesh_checks(case: Case, errors: list[str], warnings: list[str]) -> None:

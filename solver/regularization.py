@@ -15,9 +15,12 @@ and the regularised Coulomb slip direction u_t / sqrt(|u_t|^2 + eps_u^2) (culomb
 expressions of ``fem.Constant``s (UFL backend), so the forms compile once.
 
 The cap on I: where p vanishes (a free outlet) I grows without bound and the Pouliquen
-phi = phi_max - (phi_max - phi_min) I turns negative; the cap (default 1.5, just past the
-I = 1 where the preset reaches phi_min) keeps phi >= phi_max - 1.5 (phi_max - phi_min) and
-changes nothing in dense flow (relative (I/I_max)^8 / 8: 1e-9 at the chutes' I = 0.15).
+phi = phi_max - (phi_max - phi_min) I turns negative; the cap (default 3) keeps
+phi >= F^-1(I_max) > 0 (``solver.case`` refuses a cap where it is not) and changes nothing
+in dense flow (relative (I/I_max)^8 / 8: 2e-12 at the chutes' I = 0.15). Where the
+grains dilate to the cap their density no longer depends on p or the shear rate; with a
+cap of 1.5 or 2 a hopper's outlet edge had more than one discrete solution, reached by
+different opening paths; from 3 it has one (docs/decisions/inertial-number-cap.md).
 The floor: where the pressure vanishes (a free outlet, p = 0) I grows without bound, and
 the grains dilate to F^-1(I_max) in a layer where p < (d |gamma_dot| / I_max)^2 rho_p, a
 fraction of a grain thick; the floor spreads that layer over the pressure range p_floor,

@@ -151,21 +151,16 @@ def test_edge_floor_only_where_the_orifice_meets_the_floor():
     assert outlet_edge_floors(hopper, scene, outlet_pressure_floor(hopper, scene)) == ()
 
 
-@pytest.mark.xfail(strict=True, reason="a hopper's outlet edge has more than one discrete "
-                   "solution (docs/decisions/opening.md, \"The end of the opening\")")
 def test_the_hoppers_rate_does_not_depend_on_the_opening_path(tmp_path):
-    """cases/hopper.yaml opened two ways, by the step control alone (the default) and by
-    halving steps (``opening_last_step_floors: 4``), should end at the same discharge rate
-    at the same eps. It does not: 18.688 and 18.829 kg/(m s) at eps_hat 1e-3 (18.687 and
-    18.827 at 1e-6), the fields differing within 1 mm of the outlet's edge. The edge floor
-    at the hopper's outlet/wall corner makes them equal (18.6997 by three paths) but fails
-    the hopper at 32.5, 35 and 52.5 deg; strict: when this passes, the known defect is gone
-    and the mark must go."""
+    """cases/hopper.yaml as shipped (its accuracy stop ends both at eps_hat 1e-3) opened two
+    ways, by the step control alone (the default) and by halving steps
+    (``opening_last_step_floors: 4``), ends at the same discharge rate. With the inertial
+    number capped at 1.5 (sessions 1-17) it did not (18.688 and 18.829 kg/(m s), the fields
+    differing within 1 mm of the outlet's edge); docs/decisions/inertial-number-cap.md."""
     rates = []
     for floors in (None, 4.0):
         data = load_case(ROOT / "cases" / "hopper.yaml").model_dump(mode="json")
-        data["solver"].update(accuracy=None, error_estimate=False)
-        data["solver"]["regularization"]["shear_rate_eps"] = 1e-3
+        data["solver"].update(error_estimate=False)
         if floors is not None:
             data["solver"]["load_continuation"]["opening_last_step_floors"] = floors
         data["output"] = {"vtk": False, "pictures": False, "profiles": []}
