@@ -331,9 +331,9 @@ class Regularization(_Strict):
         "F^-1: where p vanishes (a free outlet) I grows without bound and phi(I) would turn "
         "negative; the cap keeps phi >= F^-1(I_max) (pouliquen: phi_max - I_max (phi_max - "
         "phi_min)), which must be positive, and changes dense flow (I ~ 0.1) by (I/I_max)^8 / 8, "
-        "below 1e-9. At 1.5 (sessions 1-17) and 2 a hopper's outlet edge had more than one "
-        "discrete solution; at 3 and above the rate is unique and falls slowly with the cap "
-        "(docs/decisions/inertial-number-cap.md)")
+        "below 1e-9. At 1.5 and 2 a hopper's outlet edge has more than one discrete solution, "
+        "which the opening's path chooses between; from 3 the rate is unique and falls slowly "
+        "with the cap (docs/decisions/inertial-number-cap.md)")
 
 
 class Continuation(_Strict):
