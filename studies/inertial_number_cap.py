@@ -15,15 +15,15 @@ ends both paths at the same rate to round-off. Rows:
   I_max 1.5 and 3, both paths;
 - ``angles``: I_max = 2 and 3 at 15 ... 75 deg by the default path.
 
-Writes ``<docs>/runs.csv`` (one row per run) and ``<docs>/rate_against_cap.png`` (the rate
-against I_max, both paths, per angle).
+Writes ``<docs>/runs.csv`` (one row per run: the study's fields and those of
+``studies.silo_matrix.row``) and ``<docs>/rate_against_cap.png`` (the rate against I_max,
+both paths, per angle).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import json
 from pathlib import Path
 
 import matplotlib
@@ -32,7 +32,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from studies.silo_before import ROOT, run_one  # noqa: E402
-from studies.silo_matrix import QUIET  # noqa: E402
+from studies.silo_matrix import QUIET, row  # noqa: E402
 
 PATHS = {"P0": {}, "K1": {"solver.load_continuation.opening_last_step_floors": 1}}
 CAP = "solver.regularization.inertial_number_cap"
@@ -65,18 +65,6 @@ def runs() -> list[tuple[str, str, dict, dict]]:
         out.append((name, case, overrides, {"case": case, "walls": variant, "cap": cap,
                                             "half_angle_deg": angle, "path": path}))
     return out
-
-
-def row(runs_dir: Path, name: str, fields: dict) -> dict:
-    run = json.loads((runs_dir / name / "study_run.json").read_text())
-    path = runs_dir / name / "summary.json"
-    s = json.loads(path.read_text()) if path.exists() else {}
-    eps = (s.get("regularization") or {}).get("eps_hat") or [None]
-    return {"label": name, **fields, "status": s.get("status", "no summary"),
-            "reason": s.get("reason", ""), "attempts": s.get("attempts"),
-            "newton_iterations": s.get("newton_iterations"),
-            "mass_flow_rate": s.get("mass_flow_rate"), "final_eps_hat": eps[-1],
-            "wall_time_s": s.get("wall_time_s"), "load_mean": round(run["load_mean"], 2)}
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -114,7 +102,7 @@ def main() -> int:
         if not (args.reuse or (args.missing and done)):
             run_one(name, case, overrides, args.runs)
         if (args.runs / name / "study_run.json").exists():
-            rows.append(row(args.runs, name, fields))
+            rows.append({**fields, **row("inertial_number_cap", name, overrides, args.runs, {})})
     args.docs.mkdir(parents=True, exist_ok=True)
     with (args.docs / "runs.csv").open("w", newline="") as stream:
         writer = csv.DictWriter(stream, fieldnames=list(rows[0]), lineterminator="\n")
