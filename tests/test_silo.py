@@ -156,7 +156,10 @@ def test_the_hoppers_rate_does_not_depend_on_the_opening_path(tmp_path):
     ways, by the step control alone (the default) and by halving steps
     (``opening_last_step_floors: 4``), ends at the same discharge rate. With the inertial
     number capped at 1.5 (sessions 1-17) it did not (18.688 and 18.829 kg/(m s), the fields
-    differing within 1 mm of the outlet's edge); docs/decisions/inertial-number-cap.md."""
+    differing within 1 mm of the outlet's edge); docs/decisions/inertial-number-cap.md.
+    Session 17 ran both at a final eps_hat of 1e-3 with no accuracy stop; with the cap at 3
+    that schedule (eps_u walked two decades per decade of eps) fails at eps_hat 1.6e-3 by
+    both paths, a regression named there, so the test runs the case's own schedule."""
     rates = []
     for floors in (None, 4.0):
         data = load_case(ROOT / "cases" / "hopper.yaml").model_dump(mode="json")
