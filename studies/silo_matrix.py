@@ -1,6 +1,7 @@
 """Issue 12's robustness matrix, Beverloo on a fine mesh and the sandglass mesh series.
 
     PYTHONPATH=. .venv/bin/python studies/silo_matrix.py [--only GROUP ...] [--reuse]
+        [--set KEY=VALUE ...]
 
 Every run is one `granflow run` in its own process (``studies.silo_before.run_one``: its
 case file, log and 1-minute load average under ``--runs``, default results/silo_matrix/),
@@ -40,6 +41,8 @@ import argparse
 import csv
 import json
 from pathlib import Path
+
+import yaml
 
 from studies.silo_before import HALF_WIDTHS, ROOT, published, run_one
 
@@ -83,6 +86,7 @@ def height() -> list[tuple[str, str, dict]]:
 
 
 SANDGLASS_MESHES = (("case", 1.0), ("fine", 2**0.5))     # ("finest", 2.0): 4x the case's time
+SANDGLASS_TIME_LIMIT_S = 900.0   # the widest orifice on the sqrt(2) mesh takes ~310 s at load 1
 
 
 def sandglass() -> list[tuple[str, str, dict]]:
@@ -92,7 +96,7 @@ def sandglass() -> list[tuple[str, str, dict]]:
             runs.append((f"sandglass_W{w:g}_{mesh}", "cases/sandglass.yaml",
                          {**QUIET, "geometry.orifice_width": round(2 * w, 10),
                           "mesh.cell_size": 0.1 / factor, "mesh.wall_cell_size": 0.025 / factor,
-                          "solver.time_limit_s": 300.0}))
+                          "solver.time_limit_s": SANDGLASS_TIME_LIMIT_S}))
     return runs
 
 
@@ -162,6 +166,12 @@ def row(group: str, label: str, overrides: dict, runs_dir: Path, basilisk: dict)
             "exit_code": run["exit_code"], "load_mean": round(run["load_mean"], 2)}
 
 
+def _setting(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` of ``--set``, the value read as YAML."""
+    key, _, value = text.partition("=")
+    return key, yaml.safe_load(value)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", choices=sorted(GROUPS), help="groups to run")
@@ -170,12 +180,15 @@ def main() -> int:
     parser.add_argument("--reuse", action="store_true", help="tables from the runs there")
     parser.add_argument("--top-imposed", action="store_true",
                         help="every run with top.pressure_imposed: true")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="every run with this case key (dotted path; VALUE in YAML)")
     args = parser.parse_args()
     basilisk, rows = published(), []
     for group in args.only or list(GROUPS):
         for label, case_file, overrides in GROUPS[group]():
             if args.top_imposed:
                 overrides = {**overrides, "top.pressure_imposed": True}
+            overrides = {**overrides, **dict(_setting(text) for text in args.set)}
             if not args.reuse:
                 run_one(label, case_file, overrides, args.runs)
             if (args.runs / label / "study_run.json").exists():
