@@ -115,10 +115,18 @@ def mesh_and_height(rows: list[dict]) -> list[str]:
     planar = by.get("round_planar_D20d")
     if planar and by.get("round_D20d") and planar["status"] == by["round_D20d"]["status"] == \
             "converged":
-        ratio = by["round_D20d"]["cost_in_linear_solves"] / planar["cost_in_linear_solves"]
-        lines += ["", f"Cost: the round silo {by['round_D20d']['cost_in_linear_solves']:.0f} "
+        round_ = by["round_D20d"]
+
+        def ratio(key: str) -> float:
+            return float(round_[key]) / float(planar[key])
+        lines += ["", f"Cost: the round silo {round_['cost_in_linear_solves']:.0f} "
                   f"linear solves, the planar cases/silo_flat.yaml on the same mesh "
-                  f"{planar['cost_in_linear_solves']:.0f}: ratio **{ratio:.2f}**."]
+                  f"{planar['cost_in_linear_solves']:.0f}: ratio "
+                  f"**{ratio('cost_in_linear_solves'):.2f}** "
+                  f"(Newton iterations {ratio('newton_iterations'):.2f}, wall time "
+                  f"{ratio('wall_time_s'):.2f}, loads {round_['load_mean']:.1f} and "
+                  f"{planar['load_mean']:.1f}; the unit, one assemble + factor + solve, is timed "
+                  "at each run's end and varies up to 2x between runs on a shared machine)."]
     return lines
 
 
