@@ -7,9 +7,7 @@ walls and floor, finer at the orifice's edges; 7.4-11.5k unknowns), Coulomb and 
 silo of the case with the fill height halved to H = 0.1 m (the discharge does not depend on
 it, docs/silo). The k d correction of Beverloo's law is of the size of the orifice cells
 here: it carries discretisation error (the orifice edges are singular points) as much as
-physics, and the tolerances below are loose accordingly. On a bulk twice as coarse (1 cm)
-the D = 20 d Coulomb silo stalls at the end of its opening with the default edge floor and
-cell term (docs/decisions/orifice.md, "The edge floor and the cell term as defaults").
+physics, and the tolerances below are loose accordingly.
 """
 
 from __future__ import annotations
