@@ -220,6 +220,11 @@ def converged_summary(case: Case, forms: GranularForms, scene: Scene,
     return summary
 
 
+EXTREMUM_SPAN = math.log(10.0 ** 0.5)
+"""ln of the eps ratio over which ``RegularizationError`` counts the changes at an extremum:
+the walk's first step, half a decade."""
+
+
 @dataclass
 class RegularizationError:
     """The discharge rate's dependence on eps along a walk, and when it is small enough.
@@ -231,7 +236,9 @@ class RegularizationError:
     The estimate is never below the last change itself: the stages right after the orifice
     opens are not yet in the asymptotic range, and a rate that seems to converge faster than
     eps^1 there, or that has just turned (the sign of the change flipped: an extremum in
-    eps), is still moving by about its last changes.
+    eps), is still moving by about its last changes, counted over at least the walk's half
+    decade (EXTREMUM_SPAN): after failed steps the last stages may lie a few hundredths of a
+    decade apart, and their small changes say nothing of how far the rate still moves.
     ``add`` says when the estimate is below ``accuracy`` times the rate."""
 
     accuracy: float
@@ -254,7 +261,7 @@ class RegularizationError:
         if e1 <= e2:
             return change
         if (q1 - q2) * (q2 - q3) <= 0:           # an extremum in eps: not yet converged
-            return max(change, abs(q1 - q2))
+            return max(change, abs(q1 - q2)) * max(1.0, EXTREMUM_SPAN / math.log(e1 / e3))
         a = min(1.0, max(0.25, math.log(abs(q1 - q2) / max(change, 1e-300)) / math.log(e1 / e2)))
         return max(change, change / ((e2 / e3) ** a - 1))
 

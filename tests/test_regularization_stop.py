@@ -42,3 +42,25 @@ def test_an_extremum_in_eps_does_not_stop_the_walk():
     rates = [10.0, 9.0, 8.6, 8.59, 8.62, 8.9, 9.3, 9.5, 9.55, 9.555, 9.5555, 9.5556]
     i, _ = stop(rates)
     assert i is None or i >= 9
+
+
+def test_short_steps_at_an_extremum_do_not_stop_the_walk():
+    """The round silo's 2x mesh with the primal-dual linearisation (session 19, measured):
+    its walk failed below 1.3e-3 and shortened its steps; the last three stages, 1.78e-3,
+    1.54e-3, 1.43e-3, changed the rate by 1.1e-4 and -1e-6 (an extremum), which read as
+    converged (6.9e-4 of the rate) until the changes are counted over half a decade."""
+    error = RegularizationError(1e-3)
+    history = [(0.1, 0.196595), (0.0316, 0.161628), (0.01, 0.156457), (0.00316, 0.162122),
+               (0.00178, 0.163094), (0.00154, 0.163207), (0.00143, 0.163206)]
+    stops = [error.add(e, q) for e, q in history]
+    assert not any(stops)
+    assert error.remaining() > 1e-3 * 0.163206
+
+
+def test_half_decade_steps_at_an_extremum_keep_the_larger_change():
+    """Over the walk's own half-decade steps the extremum's estimate is the larger of the
+    last two changes, as before the span was counted."""
+    error = RegularizationError(1e-3)
+    for e, q in zip(EPS[:3], (8.6, 8.59, 8.62)):
+        error.add(float(e), q)
+    assert error.remaining() == pytest.approx(0.03)
