@@ -42,8 +42,7 @@ import csv
 import json
 from pathlib import Path
 
-import yaml
-
+from solver.sweep import Setting
 from studies.silo_before import HALF_WIDTHS, ROOT, published, run_one
 
 D = 1.0e-3
@@ -166,12 +165,6 @@ def row(group: str, label: str, overrides: dict, runs_dir: Path, basilisk: dict)
             "exit_code": run["exit_code"], "load_mean": round(run["load_mean"], 2)}
 
 
-def _setting(text: str) -> tuple[str, object]:
-    """``KEY=VALUE`` of ``--set``, the value read as YAML."""
-    key, _, value = text.partition("=")
-    return key, yaml.safe_load(value)
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", choices=sorted(GROUPS), help="groups to run")
@@ -181,14 +174,18 @@ def main() -> int:
     parser.add_argument("--top-imposed", action="store_true",
                         help="every run with top.pressure_imposed: true")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="every run with this case key (dotted path; VALUE in YAML)")
+                        help="every run with this case key (as granflow sweep --set, one value)")
     args = parser.parse_args()
+    settings = {"top.pressure_imposed": True} if args.top_imposed else {}
+    for text in args.set:
+        setting = Setting.parse(text)
+        if len(setting.values) != 1:
+            parser.error(f"--set {text!r}: one value")
+        settings[setting.key] = setting.values[0]
     basilisk, rows = published(), []
     for group in args.only or list(GROUPS):
         for label, case_file, overrides in GROUPS[group]():
-            if args.top_imposed:
-                overrides = {**overrides, "top.pressure_imposed": True}
-            overrides = {**overrides, **dict(_setting(text) for text in args.set)}
+            overrides = {**overrides, **settings}
             if not args.reuse:
                 run_one(label, case_file, overrides, args.runs)
             if (args.runs / label / "study_run.json").exists():
