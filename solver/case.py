@@ -442,6 +442,12 @@ class SolverOptions(_Strict):
         0.1, "p1p1 only: alpha of the Brezzi-Pitkaranta term alpha rho h^2/eta grad p . grad q")
     quadrature_degree: int = _field(6, "quadrature degree of every cell and facet integral",
                                     ge=2, le=20)
+    kernel_compile_flags: list[str] = _field(
+        ["-O3", "-ffast-math", "-fno-finite-math-only", "-g0"],
+        "C compiler flags of the residual and Jacobian kernels (dolfinx JIT, cached by flags): "
+        "reassociated floating point makes them 2.5x faster than dolfinx's `-O2` (Newton's "
+        "path and rates the same to round-off); NaN and Inf keep their meaning "
+        "(docs/decisions/kernel-compile-flags.md). `[-O2, -g0]`: dolfinx's own")
     regularization: Regularization = _field(Regularization(), "regularization of the rheology")
     continuation: Continuation = _field(Continuation(), "continuation in the regularization")
     load_continuation: LoadContinuation = _field(LoadContinuation(), "continuation in a load")

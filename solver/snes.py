@@ -18,8 +18,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+import cffi
 import dolfinx.fem.petsc
 import numpy as np
+import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
@@ -75,6 +77,9 @@ class NewtonOptions:
     """One Newton solve: SNES newtonls + line search, KSP preonly + LU (MUMPS); the keys
     and defaults are the case schema's ``solver.newton`` (``from_solver``).
 
+    ``kernel_compile_flags`` (``solver.kernel_compile_flags``) compile the residual and
+    Jacobian kernels of the problem.
+
     Convergence: the dimensionless residual below atol or below rtol times the first one;
     or, once the residual is below step_test_residual, a Newton update that changes no
     unknown by more than step_tolerance times its scale (sqrt(g d) for u, rho_p g d for p
@@ -105,6 +110,7 @@ class NewtonOptions:
     stagnation_window: int
     mumps_workspace_percent: int
     linear_solver: str
+    kernel_compile_flags: tuple[str, ...] = ()
     extra_options: dict[str, object] = field(default_factory=dict)
 
     @classmethod
@@ -116,7 +122,9 @@ class NewtonOptions:
                    floor_tolerance=n.floor_tolerance, step_test_residual=n.step_test_residual,
                    min_lambda=n.min_lambda, stagnation_window=n.stagnation_window,
                    mumps_workspace_percent=n.mumps_workspace_percent,
-                   linear_solver=s.linear_solver, extra_options=dict(s.petsc_options))
+                   linear_solver=s.linear_solver,
+                   kernel_compile_flags=tuple(s.kernel_compile_flags),
+                   extra_options=dict(s.petsc_options))
 
     def petsc_options(self) -> dict[str, object]:
         linear = ITERATIVE_OPTIONS if self.linear_solver == "iterative" else DIRECT_OPTIONS
@@ -167,6 +175,19 @@ class StageRecord:
         return SNES_REASONS.get(self.reason, f"SNES reason {self.reason}")
 
 
+def _check_compile_flags(mesh: dolfinx.mesh.Mesh, jit_options: dict[str, list[str]]) -> None:
+    """Compile a one-term form with ``jit_options`` (cached after the first run): flags the
+    C compiler refuses are the case's error (InvalidInput), found before the problem's
+    forms are compiled."""
+    one = dolfinx.fem.Constant(mesh, 1.0) * ufl.dx(domain=mesh)
+    try:
+        dolfinx.fem.form(one, jit_options=jit_options)
+    except (cffi.VerificationError, RuntimeError):          # RuntimeError: on 2+ ranks
+        flags = jit_options["cffi_extra_compile_args"]
+        raise InvalidInput("solver.kernel_compile_flags",
+                           f"the C compiler fails with {flags} (its message is above)") from None
+
+
 class SnesProblem:
     """The NonlinearProblem of ``forms`` with granflow's options and convergence test."""
 
@@ -174,11 +195,14 @@ class SnesProblem:
         self.forms, self.newton = forms, newton
         self.prefix = f"granflow_{next(_prefix_counter)}_"
         iterative = newton.linear_solver == "iterative"
+        jit_options = {"cffi_extra_compile_args": list(newton.kernel_compile_flags)}
+        _check_compile_flags(forms.mesh, jit_options)
         try:
             self.problem = dolfinx.fem.petsc.NonlinearProblem(
                 forms.residual, forms.unknowns, bcs=forms.bcs, kind="mpi", J=forms.jacobian,
                 P=forms.preconditioner if iterative else None,
-                petsc_options_prefix=self.prefix, petsc_options=newton.petsc_options())
+                petsc_options_prefix=self.prefix, petsc_options=newton.petsc_options(),
+                jit_options=jit_options)
         except PETSc.Error as error:
             if not newton.extra_options:        # granflow's own options: a bug
                 raise

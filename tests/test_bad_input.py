@@ -86,6 +86,21 @@ def test_petsc_option_that_petsc_refuses_exit_2(tmp_path: Path):
     assert not (tmp_path / "out").exists()
 
 
+def test_compile_flag_the_compiler_refuses_exit_2(tmp_path: Path):
+    """A kernel flag the C compiler refuses is the user's key: exit 2, one error line, no
+    traceback (nor the half-built problem's at exit), no output folder."""
+    data = chute_data()
+    data["solver"] = {"kernel_compile_flags": ["-O2", "-fno-such-flag"]}
+    path = tmp_path / "flags.yaml"
+    path.write_text(yaml.safe_dump(data))
+    result = granflow("run", str(path), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error ")]
+    assert errors == [f"error {path}: solver.kernel_compile_flags: the C compiler fails with "
+                      "['-O2', '-fno-such-flag'] (its message is above)"], result.stderr[-2000:]
+    assert not (tmp_path / "out").exists()
+
+
 def test_unreadable_msh_exit_2(tmp_path: Path):
     (tmp_path / "bad.msh").write_text("this is not a gmsh file\n")
     data = chute_data()
