@@ -110,7 +110,7 @@ class NewtonOptions:
     stagnation_window: int
     mumps_workspace_percent: int
     linear_solver: str
-    kernel_compile_flags: tuple[str, ...] = ()
+    kernel_compile_flags: tuple[str, ...]
     extra_options: dict[str, object] = field(default_factory=dict)
 
     @classmethod
