@@ -12,7 +12,8 @@
 
 Every run is one `granflow run` (``studies.silo_before.run_one``), no error estimate, no VTK,
 no picture: the rate is what is timed. Writes ``cost.csv``, ``orifices.csv`` and ``cost.png``
-(Q's difference from the finest run against wall time) into ``--out``.
+(Q's difference from the finest run against wall time, beside Basilisk's LEVEL 7 run's
+difference from its LEVEL 8, docs/silo/sandglass/) into ``--out``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ CELL, WALL_CELL = 0.1, 0.025                 # the case file's mesh
 MESH_SCALES = (2.0, 2 ** 0.5, 1.0, 2 ** -0.5)
 ACCURACY = 0.01
 RHO_P = 1.0 / 0.6
+BASILISK_RUNS = ROOT / "docs/silo/sandglass/basilisk_runs.csv"
 QUIET = {"solver.error_estimate": False, "output.vtk": False, "output.pictures": False,
          "output.profiles": []}
 
@@ -80,6 +82,15 @@ def six_orifices(scale: float, runs: Path, reuse: bool) -> list[dict]:
     return rows
 
 
+def basilisk_levels() -> tuple[dict, dict]:
+    """Basilisk's runs of this orifice at LEVEL 7 and 8 with the published table's
+    parameters (docs/silo/sandglass/basilisk_runs.csv): wall time and Q."""
+    with BASILISK_RUNS.open() as stream:
+        runs = {r["run"]: r for r in csv.DictReader(stream)}
+    return tuple({"wall_s": float(runs[name]["wall_s"]), "Q": float(runs[name]["Q"])}
+                 for name in ("L7_table_params", "L8_table_params"))
+
+
 def write_csv(path: Path, rows: list[dict]) -> None:
     with path.open("w", newline="") as stream:
         writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
@@ -100,6 +111,11 @@ def plot(path: Path, rows: list[dict], target_s: float) -> None:
         ax.annotate(f"h x {r['cell_size'] / CELL:.2f}, acc {r['accuracy']:g}",
                     (r["process_time_s"], abs(r["Q_change_from_finest"])), fontsize=7,
                     xytext=(4, 3), textcoords="offset points")
+    level7, level8 = basilisk_levels()
+    basilisk = (level7["wall_s"], abs(level7["Q"] / level8["Q"] - 1))
+    ax.loglog(*basilisk, "s", color="C3")
+    ax.annotate("Basilisk LEVEL 7 against 8", basilisk, fontsize=7, xytext=(-20, 6),
+                textcoords="offset points")
     ax.axhline(ACCURACY, color="k", lw=0.7, ls="--")
     ax.axvline(target_s, color="r", lw=0.7, ls=":")
     ax.set_xlabel("wall time of the run [s]")
