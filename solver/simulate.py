@@ -154,7 +154,7 @@ def solve_case(case: Case, directory: Path, comm: MPI.Comm = MPI.COMM_WORLD,
     summary.update(_error_estimate(run, summary["mass_flow_rate"], one_solve, progress))
     _write_results(case, fields, folder, comm)
     if case.output.vtk and case.output.pictures:    # fields.png beside solution.pvd
-        from postprocess.pictures import draw_staged    # matplotlib: only to draw
+        from postprocess.pictures import draw_staged  # matplotlib: only to draw
         say(draw_staged(folder.path("solution.pvd"), run.scene.half_domain, comm))
     summary["wall_time_s"] = time.perf_counter() - start
     summary["parameters"] = case.model_dump(mode="json")

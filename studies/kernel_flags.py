@@ -1,5 +1,5 @@
-"""The case files with dolfinx's compile flags and with granflow's (``solver.kernel_compile_flags``),
-alternately, outside the test run.
+"""The case files with dolfinx's kernel compile flags and with granflow's, alternately
+(``solver.kernel_compile_flags``), outside the test run.
 
     PYTHONPATH=. python studies/kernel_flags.py [--out docs/decisions/kernel_flags.csv]
                                                 [--repeats 2]
@@ -14,12 +14,11 @@ from the cache.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 
 from solver.case import SolverOptions
-from studies.silo_before import ROOT, run_one
+from studies.silo_before import ROOT, run_one, write_csv
 
 CASES = ("cases/silo_flat.yaml", "cases/hopper.yaml", "cases/sandglass.yaml")
 FLAGS = {"dolfinx": ["-O2", "-g0"], "granflow": SolverOptions().kernel_compile_flags}
@@ -43,10 +42,7 @@ def main(argv: list[str] | None = None) -> int:
                              "mass_flow_rate": repr(s.get("mass_flow_rate")),
                              "process_time_s": record["process_time_s"],
                              "load_mean": record["load_mean"], "load_max": record["load_max"]})
-    with args.out.open("w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out, rows)
     return 0
 
 

@@ -14,6 +14,8 @@ import csv
 from collections import defaultdict
 from pathlib import Path
 
+from studies.silo_before import write_csv
+
 
 def cells(folder: Path) -> dict[str, dict]:
     rows = {}
@@ -68,10 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rows = compared(cells(args.base), cells(args.new))
     out = args.out or args.new / "compare.csv"
-    with out.open("w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(out, rows)
     print("\n".join(summary(rows)))
     return 0
 

@@ -23,7 +23,7 @@ import csv
 import json
 from pathlib import Path
 
-from studies.silo_before import HALF_WIDTHS, ROOT, published, run_one
+from studies.silo_before import HALF_WIDTHS, ROOT, published, run_one, write_csv
 
 CASE = "cases/sandglass.yaml"
 ORIFICE = 0.6265
@@ -89,13 +89,6 @@ def basilisk_levels() -> tuple[dict, dict]:
         runs = {r["run"]: r for r in csv.DictReader(stream)}
     return tuple({"wall_s": float(runs[name]["wall_s"]), "Q": float(runs[name]["Q"])}
                  for name in ("L7_table_params", "L8_table_params"))
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    with path.open("w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def plot(path: Path, rows: list[dict], target_s: float) -> None:
