@@ -445,8 +445,8 @@ class SolverOptions(_Strict):
     kernel_compile_flags: list[str] = _field(
         ["-O3", "-ffast-math", "-fno-finite-math-only", "-g0"],
         "C compiler flags of the residual and Jacobian kernels (dolfinx JIT, cached by flags): "
-        "reassociated floating point makes them 2.5x faster than dolfinx's `-O2` (Newton's "
-        "path and rates the same to round-off); NaN and Inf keep their meaning "
+        "reassociated floating point makes them 2.5x faster than dolfinx's `-O2` (the rates "
+        "the same to round-off); NaN and Inf keep their meaning "
         "(docs/decisions/kernel-compile-flags.md). `[-O2, -g0]`: dolfinx's own")
     regularization: Regularization = _field(Regularization(), "regularization of the rheology")
     continuation: Continuation = _field(Continuation(), "continuation in the regularization")
