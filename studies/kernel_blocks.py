@@ -23,6 +23,7 @@ import dolfinx.fem.petsc
 import ufl
 from dolfinx import fem
 from dolfinx.fem.forms import derivative_block
+from dolfinx.jit import DOLFINX_DEFAULT_JIT_OPTIONS
 from mpi4py import MPI
 
 from solver.case import SolverOptions, load_case
@@ -32,7 +33,8 @@ from studies.silo_before import ROOT, write_csv
 
 REPEATS = 5
 FIELDS = ("velocity", "pressure", "multiplier")
-DEFAULT_FLAGS = ("-O2 -g0", " ".join(SolverOptions().kernel_compile_flags))
+DOLFINX_FLAGS = DOLFINX_DEFAULT_JIT_OPTIONS["cffi_extra_compile_args"][0]   # dolfinx's own
+DEFAULT_FLAGS = (" ".join(DOLFINX_FLAGS), " ".join(SolverOptions().kernel_compile_flags))
 
 
 def integrals(jacobian: list[list[ufl.Form | None]]):

@@ -18,10 +18,11 @@ import json
 from pathlib import Path
 
 from solver.case import SolverOptions
+from studies.kernel_blocks import DOLFINX_FLAGS
 from studies.silo_before import ROOT, run_one, write_csv
 
 CASES = ("cases/silo_flat.yaml", "cases/hopper.yaml", "cases/sandglass.yaml")
-FLAGS = {"dolfinx": ["-O2", "-g0"], "granflow": SolverOptions().kernel_compile_flags}
+FLAGS = {"dolfinx": DOLFINX_FLAGS, "granflow": SolverOptions().kernel_compile_flags}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,14 +23,17 @@ import csv
 import json
 from pathlib import Path
 
+import yaml
+
 from studies.silo_before import HALF_WIDTHS, ROOT, published, run_one, write_csv
 
 CASE = "cases/sandglass.yaml"
-ORIFICE = 0.6265
-CELL, WALL_CELL = 0.1, 0.025                 # the case file's mesh
+_CASE_DATA = yaml.safe_load((ROOT / CASE).read_text())
+ORIFICE = _CASE_DATA["geometry"]["orifice_width"]
+CELL, WALL_CELL = _CASE_DATA["mesh"]["cell_size"], _CASE_DATA["mesh"]["wall_cell_size"]
+RHO_P = _CASE_DATA["material"]["grain_density"]
 MESH_SCALES = (2.0, 2 ** 0.5, 1.0, 2 ** -0.5)
 ACCURACY = 0.01
-RHO_P = 1.0 / 0.6
 BASILISK_RUNS = ROOT / "docs/silo/sandglass/basilisk_runs.csv"
 QUIET = {"solver.error_estimate": False, "output.vtk": False, "output.pictures": False,
          "output.profiles": []}
@@ -43,10 +46,10 @@ def overrides(scale: float, accuracy: float, orifice: float = ORIFICE) -> dict:
 
 def measured(label: str, settings: dict, runs: Path, reuse: bool) -> dict:
     """One run's row (run now unless ``reuse`` and its summary is there)."""
-    if not (reuse and (runs / label / "summary.json").exists()):
+    summary_path = runs / label / "summary.json"
+    if not (reuse and summary_path.exists()):
         run_one(label, CASE, settings, runs)
     record = json.loads((runs / label / "study_run.json").read_text())
-    summary_path = runs / label / "summary.json"
     s = json.loads(summary_path.read_text()) if summary_path.exists() else {"status": "failed"}
     converged = s["status"] == "converged"
     return {"label": label, "orifice_width": settings["geometry.orifice_width"],

@@ -17,10 +17,9 @@ from petsc4py import PETSc
 from solver.case import Case, SolverOptions, load_case
 from solver.progress import Progress
 from solver.simulate import _set_up
+from studies.kernel_blocks import DOLFINX_FLAGS
 
 from granflow_cli import ROOT
-
-DOLFINX_FLAGS = ["-O2", "-g0"]
 
 
 def coarse_case(name: str) -> Case:
