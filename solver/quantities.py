@@ -239,6 +239,10 @@ class RegularizationError:
     eps), is still moving by about its last changes, counted over at least the walk's half
     decade (EXTREMUM_SPAN): after failed steps the last stages may lie a few hundredths of a
     decade apart, and their small changes say nothing of how far the rate still moves.
+    The change before the last bounds the estimate too: under a law no faster than eps^1 a
+    change |Q_1 - Q_2| between eps_1 and eps_2 leaves at least |Q_1 - Q_2| eps_3 / (eps_1 -
+    eps_2) to come below eps_3, so one small change, where the rate passes an extremum
+    between two stages, is not taken for convergence.
     ``add`` says when the estimate is below ``accuracy`` times the rate."""
 
     accuracy: float
@@ -263,7 +267,8 @@ class RegularizationError:
         if (q1 - q2) * (q2 - q3) <= 0:           # an extremum in eps: not yet converged
             return max(change, abs(q1 - q2)) * max(1.0, EXTREMUM_SPAN / math.log(e1 / e3))
         a = min(1.0, max(0.25, math.log(abs(q1 - q2) / max(change, 1e-300)) / math.log(e1 / e2)))
-        return max(change, change / ((e2 / e3) ** a - 1))
+        previous = abs(q1 - q2) * e3 / (e1 - e2)
+        return max(change, change / ((e2 / e3) ** a - 1), previous)
 
     def summary(self) -> dict[str, Any]:
         """summary.json ``regularization``: the walk's rates and where it stopped."""
