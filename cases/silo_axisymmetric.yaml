@@ -32,9 +32,3 @@ output:
     - {name: axis, start: [0.0, 0.0], end: [0.0, 0.2], points: 401}
     - {name: wall, start: [0.05, 0.0], end: [0.05, 0.2], points: 401}
     - {name: mid, start: [0.0, 0.1], end: [0.05, 0.1], points: 201}
-solver:
-  regularization:
-    outlet_floor: 1.5         # kappa of the free orifice's pressure floor (1.125 rho_p g d on
-                              # this mesh): the default 1 stalls the eps walk at 1.15e-3 here
-                              # (line search failures, exit 3; measured). A last resort
-                              # to get this case through, not a fix at the cause.
