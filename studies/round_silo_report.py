@@ -22,10 +22,13 @@ from typing import Any
 
 import numpy as np
 
+from solver.case import load_case
 from studies.silo_fits import beverloo_fit, shifted_power_law_fit
 
 ROOT = Path(__file__).resolve().parents[1]
 D_GRAIN, RHO_B, G = 1.0e-3, 2500.0 * 0.6, 9.81      # cases/silo_axisymmetric.yaml
+CASE_KAPPA = load_case(ROOT / "cases/silo_axisymmetric.yaml").solver.regularization.outlet_floor
+"""The outlet floor's kappa of the round silo's case (the runs' base)."""
 
 
 def read(path: Path) -> list[dict]:
@@ -151,8 +154,8 @@ def orifice_cells(rows: list[dict], planar: list[dict], figure: Path) -> list[st
     planar_body, planar_points = cell_series(planar)
     lines = ["Orifice, floor and wall cells refined at D = 20 d, the bulk at 5 mm, "
              "`shear_rate_resolution: 0.125`, the case's top (not imposed) and outlet floor "
-             "(kappa = 1.5); change: from the next coarser converged mesh. The round silo "
-             "(kg/s):", ""]
+             f"(kappa = {CASE_KAPPA:g}); change: from the next coarser converged mesh. The "
+             "round silo (kg/s):", ""]
     lines += table(HEADER + ["change"], round_body)
     lines += ["", "The planar cases/silo_flat.yaml (outlet floor kappa = 1) on the same meshes "
               "(kg/(m s)):", ""]
@@ -161,7 +164,7 @@ def orifice_cells(rows: list[dict], planar: list[dict], figure: Path) -> list[st
     floors = [r for r in rows if r["label"].startswith("round_mesh_floor")]
     lines += ["", "The round silo's outlet floor (kappa rho_b g h at the orifice) on the 1.25 mm "
               "mesh:", ""]
-    lines += table(HEADER + ["change from kappa = 1.5"], [
+    lines += table(HEADER + [f"change from kappa = {CASE_KAPPA:g}"], [
         run_row(r, f"kappa = {r['overrides']['solver.regularization.outlet_floor']:g}")
         + [f"{r['mass_flow_rate'] / base['mass_flow_rate'] - 1:+.2%}"
            if base and r["mass_flow_rate"] else "-"] for r in floors])

@@ -6,9 +6,8 @@ Three round orifices D = 10, 15, 20 d on a coarse mesh (1 cm bulk cells, 1.25 mm
 wall and floor, finer at the orifice's edges), fill height H = 0.1 m. The free
 exponent n of W = A (D - k d)^n (A, k, n fitted, exact through 3 points) is the test: a
 planar slot gives 1.5 here (tests/test_silo.py), a round orifice must give 2.5. Measured
-(with the default edge floor and cell term, ``solver.regularization.edge_floor: 5``,
-``shear_rate_resolution: 0.125``): W = 0.02661, 0.07814, 0.16849 kg/s, n = 2.71
-(k = -0.22); with n = 5/2, C = 0.701, k = 0.83.
+(the schema's regularisation, the case's outlet floor at the default kappa = 1): W =
+0.02743, 0.07998, 0.17167 kg/s, n = 2.69 (k = -0.25); with n = 5/2, C = 0.707, k = 0.74.
 """
 
 from __future__ import annotations
