@@ -67,9 +67,9 @@ def test_half_decade_steps_at_an_extremum_keep_the_larger_change():
 
 
 def test_one_small_change_at_an_extremum_does_not_stop_the_walk():
-    """The round silo at D = 25 d (session 20, measured): 0.35648, 0.30009, 0.30005 kg/s at
-    eps_hat 0.1, 0.032, 0.01 read as converged (remaining 1.5e-4 of the rate); the walk
-    continued from the same start (session 21) passes a minimum there and ends at 0.30687,
-    2.3 % higher."""
-    i, _ = stop([0.35648, 0.30009, 0.30005, 0.30584, 0.30674, 0.30687])
-    assert i is None or i >= 5
+    """The round silo at D = 25 d (outlet floor 1.5, measured): 0.35648, 0.30009, 0.30005
+    kg/s at eps_hat 0.1, 0.032, 0.01 read as converged (remaining 1.5e-4 of the rate);
+    walked on, the rate turns there (0.30777 at 0.0032) and ends at 0.30883 (eps_hat
+    7.5e-4), 2.9 % higher."""
+    i, _ = stop([0.356479, 0.300090, 0.300046, 0.307768])
+    assert i is None
