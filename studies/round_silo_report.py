@@ -26,9 +26,11 @@ from solver.case import load_case
 from studies.silo_fits import beverloo_fit, shifted_power_law_fit
 
 ROOT = Path(__file__).resolve().parents[1]
-D_GRAIN, RHO_B, G = 1.0e-3, 2500.0 * 0.6, 9.81      # cases/silo_axisymmetric.yaml
-CASE_KAPPA = load_case(ROOT / "cases/silo_axisymmetric.yaml").solver.regularization.outlet_floor
-"""The outlet floor's kappa of the round silo's case (the runs' base)."""
+CASE = load_case(ROOT / "cases/silo_axisymmetric.yaml")    # the runs' base
+D_GRAIN = CASE.material.grain_diameter
+RHO_B = CASE.material.grain_density * CASE.material.rheology.phi_max
+G = CASE.gravity_magnitude
+CASE_KAPPA = CASE.solver.regularization.outlet_floor
 
 
 def read(path: Path) -> list[dict]:
