@@ -35,15 +35,12 @@ def determinant(problem: snes.SnesProblem) -> tuple[float, int, float]:
     x, b, A = nonlinear.x, nonlinear.b, nonlinear.A
     P = nonlinear.P_mat or A
     ksp = solver.getKSP()
+    factor = ksp.getPC().getFactorMatrix()      # the Newton solves' MUMPS factor
+    factor.setMumpsIcntl(33, 1)                 # from the next factorisation on: det too
     solver.computeFunction(x, b)
-    solver.computeJacobian(x, A, P)
+    solver.computeJacobian(x, A, P)             # a new matrix state: factored again
     ksp.setOperators(A, P)
     ksp.setUp()
-    ksp.getPC().getFactorMatrix().setMumpsIcntl(33, 1)
-    solver.computeJacobian(x, A, P)         # a new matrix state: factored again, with det
-    ksp.setOperators(A, P)
-    ksp.setUp()
-    factor = ksp.getPC().getFactorMatrix()
     v, w = x.duplicate(), x.duplicate()
     v.setRandom()
     v.normalize()
